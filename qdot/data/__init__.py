@@ -1,0 +1,6 @@
+"""Datasets: D4RL HDF5 and Minari readers, IQL preprocessing, the id registry, generation."""
+
+from qdot.data.loader import Dataset, load_dataset
+from qdot.data.transitions import DataError, Preprocessing, Transitions
+
+__all__ = ["DataError", "Dataset", "Preprocessing", "Transitions", "load_dataset"]

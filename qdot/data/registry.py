@@ -1,0 +1,143 @@
+"""Dataset ids: where a dataset lives, which Gymnasium task evaluates it, its reference returns
+and its domain preset.
+
+* D4RL ids (``hopper-medium-v2``, ``antmaze-umaze-v2``, ``kitchen-partial-v0``) map to
+  ``<data_dir>/d4rl/<id>.hdf5``. Locomotion v2 files were collected on gym's v3 MuJoCo tasks, whose
+  models Gymnasium's ``-v4`` tasks use, so they are evaluated on ``-v4``.
+* Generated ids (``hopper-medium-v5``, made by ``qdot data make``) map to
+  ``<data_dir>/generated/<id>.hdf5`` and are evaluated on Gymnasium's ``-v5`` tasks. Their reference
+  returns are measured by qdot and stored in the file.
+* Minari ids (``mujoco/hopper/medium-v0``) map to ``<minari_root>/<id>/data``; the environment and
+  reference scores come from the dataset's ``metadata.json``.
+
+``data_dir`` is ``--data-dir``, else ``$QDOT_DATA_DIR``, else ``~/.qdot/data``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+from pathlib import Path
+from typing import Optional
+
+DATA_DIR_ENV = "QDOT_DATA_DIR"
+MINARI_DIR_ENV = "MINARI_DATASETS_PATH"
+DEFAULT_DATA_DIR = Path("~/.qdot/data")
+DEFAULT_MINARI_DIR = Path("~/.minari/datasets")
+
+LOCOMOTION_ENVS = {"hopper": "Hopper", "halfcheetah": "HalfCheetah", "walker2d": "Walker2d"}
+LOCOMOTION_KINDS = ("random", "medium", "medium-replay", "medium-expert", "expert")
+#: D4RL reference returns (random, expert), from D4RL's ``infos.py``.
+D4RL_REF = {
+    "hopper": (-20.272305, 3234.3),
+    "halfcheetah": (-280.178953, 12135.0),
+    "walker2d": (1.629008, 4592.3),
+    "antmaze": (0.0, 1.0),
+    "kitchen": (0.0, 4.0),
+}
+ANTMAZE_ENVS = {
+    "umaze": ("AntMaze_UMaze-v4", 700),
+    "umaze-diverse": ("AntMaze_UMaze-v4", 700),
+    "medium-play": ("AntMaze_Medium-v4", 1000),
+    "medium-diverse": ("AntMaze_Medium_Diverse_GR-v4", 1000),
+    "large-play": ("AntMaze_Large-v4", 1000),
+    "large-diverse": ("AntMaze_Large_Diverse_GR-v4", 1000),
+}
+KITCHEN_KINDS = ("complete", "partial", "mixed")
+LOCOMOTION_EPISODE_STEPS = 1000
+KITCHEN_EPISODE_STEPS = 280
+
+
+@dataclasses.dataclass(frozen=True)
+class DatasetSpec:
+    """Everything qdot needs to know about a dataset id."""
+
+    id: str
+    format: str  # "d4rl" (one flat HDF5 file) or "minari" (directory)
+    path: Path
+    env_id: Optional[str]
+    domain: str  # locomotion | antmaze | kitchen
+    ref_min: Optional[float]
+    ref_max: Optional[float]
+    max_episode_steps: int = LOCOMOTION_EPISODE_STEPS
+    generated: bool = False
+
+
+def data_dir(override: Optional[str | Path] = None) -> Path:
+    if override is not None:
+        return Path(override).expanduser()
+    return Path(os.environ.get(DATA_DIR_ENV, DEFAULT_DATA_DIR)).expanduser()
+
+
+def minari_dir() -> Path:
+    return Path(os.environ.get(MINARI_DIR_ENV, DEFAULT_MINARI_DIR)).expanduser()
+
+
+_LOCO_RE = re.compile(r"^(hopper|halfcheetah|walker2d)-(" + "|".join(LOCOMOTION_KINDS) + r")-v(\d+)$")
+_ANTMAZE_RE = re.compile(r"^antmaze-(" + "|".join(ANTMAZE_ENVS) + r")-v(\d+)$")
+_KITCHEN_RE = re.compile(r"^kitchen-(" + "|".join(KITCHEN_KINDS) + r")-v0$")
+
+
+def known_ids() -> list[str]:
+    """Every registered id (D4RL and generated); Minari ids are open-ended."""
+    ids = [f"{e}-{k}-v2" for e in LOCOMOTION_ENVS for k in LOCOMOTION_KINDS]
+    ids += [f"{e}-{k}-v5" for e in LOCOMOTION_ENVS for k in LOCOMOTION_KINDS]
+    ids += [f"antmaze-{k}-v2" for k in ANTMAZE_ENVS]
+    ids += [f"kitchen-{k}-v0" for k in KITCHEN_KINDS]
+    return ids
+
+
+def generated_ids() -> list[str]:
+    return [f"{e}-{k}-v5" for e in LOCOMOTION_ENVS for k in LOCOMOTION_KINDS]
+
+
+def domain_of_env(env_id: Optional[str]) -> str:
+    name = (env_id or "").lower()
+    if "antmaze" in name:
+        return "antmaze"
+    if "kitchen" in name:
+        return "kitchen"
+    return "locomotion"
+
+
+def resolve(id_or_path: str, data_dir_override: Optional[str | Path] = None) -> DatasetSpec:
+    """Map a dataset id or a path to its :class:`DatasetSpec` (the file need not exist yet)."""
+    from qdot.data.transitions import DataError
+
+    root = data_dir(data_dir_override)
+    m = _LOCO_RE.match(id_or_path)
+    if m:
+        env, kind, version = m.group(1), m.group(2), int(m.group(3))
+        if version == 2:
+            lo, hi = D4RL_REF[env]
+            return DatasetSpec(id_or_path, "d4rl", root / "d4rl" / f"{id_or_path}.hdf5",
+                               f"{LOCOMOTION_ENVS[env]}-v4", "locomotion", lo, hi)
+        if version == 5:
+            # Reference returns of generated datasets are measured by qdot and read from the file.
+            return DatasetSpec(id_or_path, "d4rl", root / "generated" / f"{id_or_path}.hdf5",
+                               f"{LOCOMOTION_ENVS[env]}-v5", "locomotion", None, None, generated=True)
+    m = _ANTMAZE_RE.match(id_or_path)
+    if m:
+        env_id, steps = ANTMAZE_ENVS[m.group(1)]
+        lo, hi = D4RL_REF["antmaze"]
+        return DatasetSpec(id_or_path, "d4rl", root / "d4rl" / f"{id_or_path}.hdf5", env_id,
+                           "antmaze", lo, hi, max_episode_steps=steps)
+    if _KITCHEN_RE.match(id_or_path):
+        lo, hi = D4RL_REF["kitchen"]
+        return DatasetSpec(id_or_path, "d4rl", root / "d4rl" / f"{id_or_path}.hdf5", "FrankaKitchen-v1",
+                           "kitchen", lo, hi, max_episode_steps=KITCHEN_EPISODE_STEPS)
+    path = Path(id_or_path).expanduser()
+    if path.suffix in (".hdf5", ".h5"):
+        return DatasetSpec(path.stem, "d4rl", path, None, "locomotion", None, None)
+    if path.is_dir():
+        return DatasetSpec(path.name, "minari", path, None, "locomotion", None, None)
+    if "/" in id_or_path and not path.exists():
+        mpath = minari_dir() / id_or_path
+        if mpath.is_dir():
+            return DatasetSpec(id_or_path, "minari", mpath, None, "locomotion", None, None)
+    raise DataError(
+        f"{id_or_path}: not a known dataset id, an .hdf5 file or a Minari dataset directory "
+        f"(expected e.g. hopper-medium-v2, hopper-random-v5, path/to/file.hdf5, or a Minari id "
+        f"under {minari_dir()}); `qdot data list` shows the ids"
+    )

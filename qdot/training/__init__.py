@@ -1,0 +1,1 @@
+"""Training and evaluation: the compiled loop, MuJoCo evaluation, checkpoints, run directories."""

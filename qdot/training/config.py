@@ -1,0 +1,57 @@
+"""The run-level configuration (what to train on, for how long, how to evaluate and log)."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Optional
+
+from qdot.data.transitions import Preprocessing
+
+#: The dataset the README's main job trains on: qdot's own uniform-random hopper data (Hopper-v5),
+#: made on first use. Until the behaviour-policy datasets exist it is the one that can be made here.
+DEFAULT_DATASET = "hopper-random-v5"
+#: SPEC §2: evaluation protocol per domain (interval in steps, episodes).
+EVAL_PROTOCOL = {"locomotion": (5000, 10), "kitchen": (5000, 10), "antmaze": (100_000, 100)}
+
+
+@dataclasses.dataclass
+class RunConfig:
+    """What one training run does. Hyperparameters of the algorithm live in its own config."""
+
+    algo: str = "qdot"
+    """Algorithm: qdot or iql."""
+    dataset: str = DEFAULT_DATASET
+    """Dataset id (``qdot data list``) or path to a D4RL .hdf5 file or a Minari dataset directory."""
+    seed: int = 0
+    """Seed of network initialisation, minibatch sampling and evaluation episodes."""
+    steps: int = 1_000_000
+    """Total gradient steps (paper: 1M)."""
+    workdir: Optional[str] = None
+    """Run directory (default: runs/<algo>-<dataset>-s<seed>)."""
+    batch_size: int = 256
+    """Minibatch size (IQL: 256)."""
+    eval_interval: Optional[int] = None
+    """Steps between evaluations and checkpoints (default: 5000, antmaze 100000)."""
+    eval_episodes: Optional[int] = None
+    """Episodes per evaluation (default: 10, antmaze 100)."""
+    steps_per_call: int = 1000
+    """Updates per compiled call; also the metrics logging interval. Must divide eval_interval."""
+    data_dir: Optional[str] = None
+    """Data folder (default: $QDOT_DATA_DIR, else ~/.qdot/data)."""
+    env_id: Optional[str] = None
+    """Override the Gymnasium environment that evaluates the dataset."""
+    progress: bool = True
+    """Show a progress bar with steps/s, the ETA and the latest score."""
+    preprocessing: Preprocessing = dataclasses.field(default_factory=Preprocessing)
+    """Dataset preprocessing (D4RL qlearning_dataset and IQL defaults)."""
+
+    def resolved(self, domain: str) -> "RunConfig":
+        interval, episodes = EVAL_PROTOCOL.get(domain, EVAL_PROTOCOL["locomotion"])
+        out = dataclasses.replace(
+            self,
+            eval_interval=self.eval_interval or interval,
+            eval_episodes=self.eval_episodes or episodes,
+            workdir=self.workdir or f"runs/{self.algo}-{self.dataset.replace('/', '_')}-s{self.seed}",
+        )
+        out.steps_per_call = min(out.steps_per_call, out.eval_interval)
+        return out

@@ -1,0 +1,312 @@
+"""One run, one directory: ``train_and_evaluate(run_config, agent_config)`` and ``load_run(dir)``.
+
+A run directory holds
+
+* ``config.json``       the resolved run and algorithm configs, dataset facts, commit, machine, command;
+* ``metrics.jsonl``     one line per compiled call: losses, W_2^2 estimate, transport distance,
+                        advantage statistics, updates per second;
+* ``evaluations.jsonl`` one line per evaluation: returns of every episode, mean, normalised score;
+* ``checkpoint.msgpack`` agent, sampling key and step, written atomically after every evaluation;
+* ``final.json``        the summary of the finished run.
+
+``train_and_evaluate(..., resume=True)`` continues from the checkpoint. Chunk boundaries depend only
+on the step, every random draw comes from keys stored in the checkpoint and evaluation seeds are
+fixed, so a resumed run ends with exactly the parameters and scores of an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Optional
+
+import jax
+import numpy as np
+
+from qdot import __version__, agents
+from qdot.data import generate, registry
+from qdot.data.loader import Dataset, load_dataset
+from qdot.data.transitions import DataError, Preprocessing
+from qdot.training import checkpoint, evaluation, loop
+from qdot.training.config import RunConfig
+
+#: Offset folded into the seed for the minibatch-sampling key (separate from init keys).
+SAMPLING_KEY_SALT = 1
+
+
+def preset_config(algo_name: str, domain: str, **overrides):
+    algo = agents.get(algo_name)
+    return dataclasses.replace(algo.Config(), **{**algo.PRESETS.get(domain, {}), **overrides})
+
+
+def _tuples(d: dict) -> dict:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+
+
+def config_from_dict(algo_name: str, d: dict):
+    return agents.get(algo_name).Config(**_tuples(d))
+
+
+def run_config_from_dict(d: dict) -> RunConfig:
+    d = dict(d)
+    d["preprocessing"] = Preprocessing(**d.get("preprocessing", {}))
+    return RunConfig(**d)
+
+
+def provenance(command: Optional[str] = None) -> dict:
+    src = Path(__file__).resolve().parent
+    try:
+        commit = subprocess.run(["git", "-C", str(src), "rev-parse", "HEAD"], capture_output=True,
+                                text=True, timeout=10).stdout.strip() or "unknown"
+        dirty = bool(subprocess.run(["git", "-C", str(src), "status", "--porcelain", "--untracked-files=no"],
+                                    capture_output=True, text=True, timeout=10).stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        commit, dirty = "unknown", False
+    return {
+        "qdot_version": __version__,
+        "commit": commit + ("-dirty" if dirty else ""),
+        "command": command or " ".join(sys.argv),
+        "machine": {"host": platform.node(), "processor": platform.processor() or platform.machine(),
+                    "cpus": os.cpu_count(), "jax_backend": jax.default_backend(),
+                    "devices": [str(d) for d in jax.devices()], "jax": jax.__version__},
+    }
+
+
+def open_dataset(run: RunConfig) -> Dataset:
+    """Load the run's dataset; a missing generated random dataset is made first."""
+    spec = registry.resolve(run.dataset, run.data_dir)
+    if spec.generated and not spec.path.exists() and "-random-" in spec.id:
+        print(f"making {spec.id} (first use) in {spec.path.parent} ...", file=sys.stderr)
+        generate.make_dataset(spec.id, run.data_dir)
+    return load_dataset(run.dataset, run.preprocessing, run.data_dir, run.env_id)
+
+
+def _append(path: Path, record: dict) -> None:
+    with open(path, "a") as f:
+        f.write(json.dumps(record) + "\n")
+
+
+def _truncate_jsonl(path: Path, max_step: int) -> None:
+    if not path.exists():
+        return
+    keep = [ln for ln in path.read_text().splitlines() if ln.strip() and json.loads(ln)["step"] <= max_step]
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("".join(ln + "\n" for ln in keep))
+    os.replace(tmp, path)
+
+
+def _floats(metrics) -> dict:
+    return {k: float(v) for k, v in jax.device_get(metrics).items()}
+
+
+class _Progress:
+    """A rich progress bar with steps/s, the ETA and the latest score (silent when disabled)."""
+
+    def __init__(self, enabled: bool, total: int, start: int, label: str):
+        self.bar = None
+        if enabled:
+            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                                       TimeRemainingColumn)
+
+            self.bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                                TextColumn("{task.fields[sps]} steps/s"), TimeRemainingColumn(),
+                                TextColumn("score {task.fields[score]}"))
+            self.bar.start()
+            self.task = self.bar.add_task(label, total=total, completed=start, sps="-", score="-")
+
+    def update(self, step: int, sps: float, score=None):
+        if self.bar is not None:
+            fields = {"sps": f"{sps:.0f}"}
+            if score is not None:
+                fields["score"] = f"{score:.1f}"
+            self.bar.update(self.task, completed=step, **fields)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.stop()
+
+
+def _make_run_state(run: RunConfig, agent_config, dataset: Dataset):
+    algo = agents.get(run.algo)
+    agent = algo.create(agent_config, dataset.transitions.obs_dim, dataset.transitions.act_dim,
+                        run.seed, run.steps)
+    key = jax.random.fold_in(jax.random.PRNGKey(run.seed), SAMPLING_KEY_SALT)
+    return {"agent": agent, "key": key, "step": np.int64(0)}
+
+
+def train_and_evaluate(run: RunConfig, agent_config=None, resume: bool = False,
+                       command: Optional[str] = None) -> dict:
+    """Train ``run.algo`` on ``run.dataset``, evaluating and checkpointing; returns final.json's content."""
+    dataset = open_dataset(run)
+    run = run.resolved(dataset.domain)
+    if run.eval_interval % run.steps_per_call:
+        raise ValueError(f"steps_per_call ({run.steps_per_call}) must divide eval_interval ({run.eval_interval})")
+    if dataset.env_id is None:
+        raise DataError(f"{dataset.path}: no evaluation environment is known for this file; pass --env-id")
+    agent_config = agent_config or preset_config(run.algo, dataset.domain)
+    workdir = Path(run.workdir)
+    if not resume and checkpoint.exists(workdir):
+        raise DataError(f"{workdir}: already holds a run; continue it with `qdot train --resume {workdir}` "
+                        f"or choose another --workdir")
+    workdir.mkdir(parents=True, exist_ok=True)
+    cfg_path = workdir / "config.json"
+    if not cfg_path.exists():
+        record = {
+            "algo": run.algo, "dataset": run.dataset, "run": dataclasses.asdict(run),
+            "agent": dataclasses.asdict(agent_config),
+            "data": {"id": dataset.id, "path": str(dataset.path), "env_id": dataset.env_id,
+                     "domain": dataset.domain, "ref_min": dataset.ref_min, "ref_max": dataset.ref_max,
+                     "transitions": len(dataset.transitions), "obs_dim": dataset.transitions.obs_dim,
+                     "act_dim": dataset.transitions.act_dim},
+            **provenance(command),
+        }
+        cfg_path.write_text(json.dumps(record, indent=2))
+
+    algo = agents.get(run.algo)
+    state = _make_run_state(run, agent_config, dataset)
+    if resume and checkpoint.exists(workdir):
+        state = checkpoint.load(workdir, state)
+    step = int(state["step"])
+    for name in ("metrics.jsonl", "evaluations.jsonl"):
+        _truncate_jsonl(workdir / name, step)
+
+    data = loop.to_device(dataset.transitions)
+    chunks = {}
+    act = jax.jit(algo.act)
+    agent, key = state["agent"], state["key"]
+    progress = _Progress(run.progress, run.steps, step, f"{run.algo} {run.dataset} s{run.seed}")
+    last_eval, train_time, trained = None, 0.0, 0
+    try:
+        while step < run.steps:
+            n = min(run.steps_per_call, run.steps - step)
+            if n not in chunks:
+                chunks[n] = loop.make_train_chunk(algo.update, n, run.batch_size)
+            t0 = time.perf_counter()
+            agent, key, metrics = chunks[n](agent, data, key)
+            metrics = _floats(metrics)
+            dt = time.perf_counter() - t0
+            step += n
+            train_time, trained = train_time + dt, trained + n
+            sps = n / dt
+            _append(workdir / "metrics.jsonl", {"step": step, **metrics, "updates_per_s": sps})
+            if step % run.eval_interval == 0 or step == run.steps:
+                policy = lambda obs: np.asarray(act(agent, obs))
+                returns = evaluation.evaluate(policy, dataset.env_id, run.eval_episodes, run.seed,
+                                              dataset.max_episode_steps)
+                norm = dataset.normalize(returns)
+                last_eval = {"step": step, "return": float(returns.mean()), "returns": returns.tolist(),
+                             "normalized_score": None if norm is None else float(norm.mean()),
+                             "normalized_scores": None if norm is None else norm.tolist()}
+                _append(workdir / "evaluations.jsonl", last_eval)
+                checkpoint.save(workdir, {"agent": agent, "key": key, "step": np.int64(step)})
+            progress.update(step, sps, None if last_eval is None else last_eval["normalized_score"])
+    finally:
+        progress.close()
+
+    evals = read_jsonl(workdir / "evaluations.jsonl")
+    last_eval = evals[-1]
+    final = {
+        "algo": run.algo, "dataset": run.dataset, "env_id": dataset.env_id, "seed": run.seed,
+        "steps": step, "normalized_score": last_eval["normalized_score"], "return": last_eval["return"],
+        "eval_episodes": run.eval_episodes,
+        "updates_per_s_this_session": (trained / train_time) if train_time else None,
+        **provenance(command),
+    }
+    (workdir / "final.json").write_text(json.dumps(final, indent=2))
+    return final
+
+
+def read_jsonl(path: Path) -> list[dict]:
+    path = Path(path)
+    if not path.exists():
+        return []
+    return [json.loads(ln) for ln in path.read_text().splitlines() if ln.strip()]
+
+
+def resume_run(workdir, command: Optional[str] = None) -> dict:
+    workdir = Path(workdir)
+    cfg_path = workdir / "config.json"
+    if not cfg_path.exists():
+        raise DataError(f"{cfg_path}: file not found (expected a run directory made by `qdot train`)")
+    cfg = json.loads(cfg_path.read_text())
+    run = run_config_from_dict(cfg["run"])
+    run.workdir = str(workdir)
+    return train_and_evaluate(run, config_from_dict(cfg["algo"], cfg["agent"]), resume=True, command=command)
+
+
+@dataclasses.dataclass
+class Run:
+    """A loaded run: its configs, evaluations and trained agent."""
+
+    workdir: Path
+    config: dict
+    agent: object
+    step: int
+
+    @property
+    def algo(self):
+        return agents.get(self.config["algo"])
+
+    @property
+    def evaluations(self) -> list[dict]:
+        return read_jsonl(self.workdir / "evaluations.jsonl")
+
+    @property
+    def final(self) -> Optional[dict]:
+        p = self.workdir / "final.json"
+        return json.loads(p.read_text()) if p.exists() else None
+
+    def act(self, observations) -> np.ndarray:
+        """Deterministic actions for a batch (or one) of observations."""
+        obs = np.asarray(observations, dtype=np.float32)
+        out = np.asarray(jax.jit(self.algo.act)(self.agent, np.atleast_2d(obs)))
+        return out[0] if obs.ndim == 1 else out
+
+    def transport(self, observations, actions) -> np.ndarray:
+        """T(s, a) = grad_a psi(s, a) of a Q-DOT run."""
+        if not hasattr(self.algo, "transport_actions"):
+            raise ValueError(f"{self.workdir}: a {self.config['algo']} run has no transport map")
+        obs = np.atleast_2d(np.asarray(observations, dtype=np.float32))
+        act = np.atleast_2d(np.asarray(actions, dtype=np.float32))
+        out = np.asarray(jax.jit(self.algo.transport_actions)(self.agent, obs, act))
+        return out[0] if np.ndim(actions) == 1 else out
+
+
+def load_run(workdir) -> Run:
+    workdir = Path(workdir)
+    cfg_path = workdir / "config.json"
+    if not cfg_path.exists():
+        raise DataError(f"{cfg_path}: file not found (expected a run directory made by `qdot train`)")
+    if not checkpoint.exists(workdir):
+        raise DataError(f"{workdir / checkpoint.CHECKPOINT_NAME}: file not found (the run has no checkpoint yet)")
+    cfg = json.loads(cfg_path.read_text())
+    run = run_config_from_dict(cfg["run"])
+    agent_config = config_from_dict(cfg["algo"], cfg["agent"])
+    algo = agents.get(cfg["algo"])
+    template = {"agent": algo.create(agent_config, cfg["data"]["obs_dim"], cfg["data"]["act_dim"],
+                                     run.seed, run.steps),
+                "key": jax.random.PRNGKey(0), "step": np.int64(0)}
+    state = checkpoint.load(workdir, template)
+    return Run(workdir, cfg, state["agent"], int(state["step"]))
+
+
+def evaluate_run(workdir, episodes: Optional[int] = None) -> dict:
+    """Re-evaluate a run's checkpoint (``qdot eval``); returns returns and normalised scores."""
+    r = load_run(workdir)
+    data = r.config["data"]
+    episodes = episodes or r.config["run"]["eval_episodes"]
+    spec_steps = registry.resolve(r.config["dataset"], r.config["run"].get("data_dir")).max_episode_steps \
+        if r.config["dataset"] in registry.known_ids() else None
+    returns = evaluation.evaluate(r.act, data["env_id"], episodes, r.config["run"]["seed"], spec_steps)
+    out = {"step": r.step, "episodes": episodes, "return": float(returns.mean()), "returns": returns.tolist()}
+    if data["ref_min"] is not None and data["ref_max"] is not None:
+        norm = 100.0 * (returns - data["ref_min"]) / (data["ref_max"] - data["ref_min"])
+        out["normalized_score"] = float(norm.mean())
+        out["normalized_score_stderr"] = float(norm.std(ddof=1) / np.sqrt(len(norm))) if len(norm) > 1 else 0.0
+    return out
