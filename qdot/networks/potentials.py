@@ -30,8 +30,9 @@ ICNN_INIT_SCALE = 1e-2
 HIDDEN_DIAG_INIT = -6.0
 #: Std of the initialiser of the PICNN's kernels that touch the action.
 PICNN_INIT_SCALE = 1e-2
-#: Initial bias of the state-dependent diagonal quadratic of the PICNN (softplus(-6) = 2.5e-3).
-PICNN_DIAG_BIAS_INIT = -6.0
+#: Initial bias of the state-dependent diagonal quadratic of the PICNN: softplus(log(e - 1)) = 1,
+#: so psi starts as 1/2 ||a||^2 (T = a) and the curvature can still shrink or grow per state.
+PICNN_DIAG_BIAS_INIT = float(jnp.log(jnp.e - 1.0))
 
 
 class ICNNPotential(nn.Module):
@@ -68,11 +69,12 @@ class PICNNPotential(nn.Module):
         u_{i+1} = relu(W~_i u_i + b~_i),                       u_0 = s
         z_{i+1} = g_i( W_i^z (z_i * relu(W_i^zu u_i + b_i^z))
                        + W_i^y (a * (W_i^yu u_i + b_i^y)) + W_i^u u_i + b_i ),   W^z >= 0, z_0 = 0
-        psi(s, a) = z_K + 1/2 ||a||^2 + 1/2 sum_j softplus(D u_K + d)_j a_j^2
+        psi(s, a) = z_K + 1/2 sum_j softplus(D u_K + d)_j a_j^2 + 1/2 ||L^T a||^2
 
     g is ReLU on hidden layers and the identity on the scalar output. With ReLU and affine action
-    inputs z_K is piecewise linear in a, so T would be piecewise constant; the quadratic term makes
-    T smooth and strictly monotone (hence injective) and T(s, a) ~ a at init.
+    inputs z_K is piecewise linear in a, so T would be piecewise constant; the quadratic term (positive
+    state-dependent diagonal, initialised to 1, plus a PSD factor L) makes T smooth and strictly
+    monotone (hence injective), lets it contract as well as expand, and gives T(s, a) ~ a at init.
     """
 
     hidden_dims: Sequence[int]
@@ -85,10 +87,12 @@ class PICNNPotential(nn.Module):
         for i, size in enumerate(sizes):
             last = i == len(sizes) - 1
             pre = nn.Dense(size, kernel_init=small, name=f"u_to_z_{i}")(u)
-            y_gate = nn.Dense(actions.shape[-1], name=f"u_to_y_{i}")(u)
+            # Gates start at 1 (bias ones), so at init the action enters as in a plain ICNN.
+            y_gate = nn.Dense(actions.shape[-1], bias_init=nn.initializers.ones, name=f"u_to_y_{i}")(u)
             pre = pre + nn.Dense(size, use_bias=False, kernel_init=small, name=f"y_{i}")(actions * y_gate)
             if z is not None:
-                z_gate = nn.relu(nn.Dense(z.shape[-1], name=f"u_to_zgate_{i}")(u))
+                z_gate = nn.relu(nn.Dense(z.shape[-1], bias_init=nn.initializers.ones,
+                                          name=f"u_to_zgate_{i}")(u))
                 pre = pre + PositiveDense(size, name=f"z_{i}")(z * z_gate)
             z = pre if last else nn.relu(pre)
             if not last:
@@ -96,7 +100,10 @@ class PICNNPotential(nn.Module):
         diag = nn.softplus(nn.Dense(actions.shape[-1], kernel_init=small,
                                     bias_init=nn.initializers.constant(PICNN_DIAG_BIAS_INIT),
                                     name="quad_diag")(u))
-        quad = 0.5 * jnp.sum((1.0 + diag) * actions**2, axis=-1)
+        # A state-independent PSD term 1/2 ||L^T a||^2 lets T express correlated linear maps.
+        chol = self.param("quad_factor", nn.initializers.normal(PICNN_INIT_SCALE),
+                          (actions.shape[-1], actions.shape[-1]))
+        quad = 0.5 * jnp.sum(diag * actions**2, axis=-1) + 0.5 * jnp.sum((actions @ chol) ** 2, axis=-1)
         return z[..., 0] + quad
 
 

@@ -1,0 +1,168 @@
+"""The ``qdot`` command: a thin layer over the importable API.
+
+    qdot train --algo {qdot,iql} --dataset ID_OR_PATH --seed S --steps N --workdir DIR [hyperparameters]
+    qdot train --resume DIR
+    qdot eval DIR [--episodes N]
+    qdot data make ID [--size N] [--seed S] [--data-dir D]
+    qdot data info ID_OR_PATH
+    qdot data list
+
+Bad input (a missing or malformed dataset, a wrong run directory) prints one ``qdot: error:`` line
+naming the file, the key and what was expected, and exits with status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import shlex
+import sys
+from typing import Optional
+
+import tyro
+
+from qdot.data.transitions import DataError
+
+USAGE = __doc__.split("\n\n")[1]
+
+
+def _peek(argv: list[str], *names: str) -> dict:
+    p = argparse.ArgumentParser(add_help=False)
+    for n in names:
+        p.add_argument(n)
+    known, _ = p.parse_known_args(argv)
+    return vars(known)
+
+
+def _guess_domain(dataset: str, data_dir: Optional[str]) -> str:
+    from qdot.data import d4rl, minari, registry
+
+    spec = registry.resolve(dataset, data_dir)
+    if spec.id in registry.known_ids():
+        return spec.domain
+    try:
+        env = (d4rl.read_attrs(spec.path).get("env_id") if spec.format == "d4rl"
+               else minari.read_metadata(spec.path).get("env_id"))
+    except DataError:
+        env = None
+    return registry.domain_of_env(env)
+
+
+def cmd_train(argv: list[str]) -> None:
+    from qdot import agents
+    from qdot.training.config import DEFAULT_DATASET, RunConfig
+    from qdot.training.run import preset_config, resume_run, train_and_evaluate
+
+    command = "qdot train " + " ".join(shlex.quote(a) for a in argv)
+    peek = _peek(argv, "--resume", "--algo", "--dataset", "--data-dir")
+    if peek["resume"]:
+        final = resume_run(peek["resume"], command=command)
+        _print_final(final)
+        return
+    algo = peek["algo"] or "qdot"
+    if algo not in agents.ALGOS:
+        raise DataError(f"--algo {algo}: unknown algorithm (expected one of {', '.join(agents.ALGOS)})")
+    dataset = peek["dataset"] or DEFAULT_DATASET
+    wants_help = any(a in ("-h", "--help") for a in argv)
+    domain = "locomotion" if wants_help and not peek["dataset"] else _guess_domain(dataset, peek["data_dir"])
+    agent_default = preset_config(algo, domain)
+    args_t = dataclasses.make_dataclass("TrainArgs", [("run", RunConfig), ("agent", type(agent_default))])
+    parsed = tyro.cli(tyro.conf.OmitArgPrefixes[args_t], args=argv, prog="qdot train",
+                      default=args_t(run=RunConfig(algo=algo, dataset=dataset), agent=agent_default),
+                      description=f"Train an agent ({algo} hyperparameters shown, with the {domain} preset). "
+                                  f"`qdot train --resume DIR` continues a killed run.")
+    final = train_and_evaluate(parsed.run, parsed.agent, command=command)
+    _print_final(final)
+
+
+def _print_final(final: dict) -> None:
+    score = final["normalized_score"]
+    score_s = "n/a (no reference returns)" if score is None else f"{score:.1f}"
+    print(f"{final['algo']} on {final['dataset']} (seed {final['seed']}, {final['steps']} steps): "
+          f"normalized score {score_s}, return {final['return']:.1f}")
+
+
+@dataclasses.dataclass
+class EvalArgs:
+    workdir: tyro.conf.Positional[str]
+    """Run directory to re-evaluate."""
+    episodes: Optional[int] = None
+    """Episodes (default: the run's eval_episodes)."""
+
+
+def cmd_eval(argv: list[str]) -> None:
+    from qdot.training.run import evaluate_run
+
+    a = tyro.cli(EvalArgs, args=argv, prog="qdot eval")
+    out = evaluate_run(a.workdir, a.episodes)
+    score = out.get("normalized_score")
+    print(json.dumps(out))
+    if score is not None:
+        print(f"step {out['step']}: normalized score {score:.1f} ± {out['normalized_score_stderr']:.1f} "
+              f"over {out['episodes']} episodes (return {out['return']:.1f})")
+
+
+@dataclasses.dataclass
+class MakeArgs:
+    dataset: tyro.conf.Positional[str]
+    """Generated dataset id, e.g. hopper-random-v5."""
+    size: Optional[int] = None
+    """Transitions (default: 1M, D4RL's size). Another size writes <id>-n<size>.hdf5."""
+    seed: int = 0
+    """Seed of the environment and the behaviour policy."""
+    data_dir: Optional[str] = None
+    """Data folder (default: $QDOT_DATA_DIR, else ~/.qdot/data)."""
+    force: bool = False
+    """Remake the file even if it exists."""
+
+
+@dataclasses.dataclass
+class InfoArgs:
+    dataset: tyro.conf.Positional[str]
+    """Dataset id or path."""
+    data_dir: Optional[str] = None
+    """Data folder (default: $QDOT_DATA_DIR, else ~/.qdot/data)."""
+
+
+def cmd_data(argv: list[str]) -> None:
+    from qdot.data import generate, registry
+    from qdot.data.info import dataset_info, format_info
+
+    if not argv or argv[0] not in ("make", "info", "list"):
+        raise DataError("usage: qdot data {make ID | info ID_OR_PATH | list}")
+    sub, rest = argv[0], argv[1:]
+    if sub == "make":
+        a = tyro.cli(MakeArgs, args=rest, prog="qdot data make")
+        print(generate.make_dataset(a.dataset, a.data_dir, seed=a.seed, size=a.size, force=a.force))
+    elif sub == "info":
+        a = tyro.cli(InfoArgs, args=rest, prog="qdot data info")
+        print(format_info(dataset_info(a.dataset, a.data_dir)))
+    else:
+        root = registry.data_dir(_peek(rest, "--data-dir")["data_dir"])
+        print(f"data folder: {root}")
+        for ds in registry.known_ids():
+            spec = registry.resolve(ds, root)
+            here = "local" if spec.path.exists() else ("can be made" if "-random-v5" in ds else
+                                                       ("needs behaviour policy" if spec.generated else "absent"))
+            print(f"  {ds:32s} {spec.env_id or '-':24s} {here}")
+
+
+def main(argv: Optional[list[str]] = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    commands = {"train": cmd_train, "eval": cmd_eval, "data": cmd_data}
+    if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
+        print(USAGE)
+        sys.exit(0 if argv and argv[0] in ("-h", "--help") else 2)
+    try:
+        commands[argv[0]](argv[1:])
+    except DataError as err:
+        print(f"qdot: error: {err}", file=sys.stderr)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        print("qdot: interrupted; continue with `qdot train --resume DIR`", file=sys.stderr)
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

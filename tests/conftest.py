@@ -1,0 +1,88 @@
+"""Shared fixtures: datasets written by the tests in the exact D4RL and Minari formats."""
+
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+
+HOPPER_OBS, HOPPER_ACT = 11, 3
+
+
+def write_d4rl(path: Path, n: int = 400, obs_dim: int = HOPPER_OBS, act_dim: int = HOPPER_ACT,
+               episode_len: int = 50, terminal_every: int = 0, seed: int = 0, attrs=None, drop=()):
+    """A D4RL-layout file: episodes of ``episode_len`` rows ending in a time-out (or a terminal
+    every ``terminal_every`` episodes), next_observations stored, infos/qpos and infos/qvel."""
+    rng = np.random.default_rng(seed)
+    obs = np.zeros((n, obs_dim), np.float32)
+    nxt = np.zeros((n, obs_dim), np.float32)
+    terminals = np.zeros(n, bool)
+    timeouts = np.zeros(n, bool)
+    o = rng.normal(size=obs_dim).astype(np.float32)
+    ep, t = 0, 0
+    for i in range(n):
+        obs[i] = o
+        nxt[i] = o + rng.normal(scale=0.1, size=obs_dim).astype(np.float32)
+        t += 1
+        if t == episode_len or i == n - 1:
+            if terminal_every and (ep + 1) % terminal_every == 0:
+                terminals[i] = True
+            else:
+                timeouts[i] = True
+            o, t, ep = rng.normal(size=obs_dim).astype(np.float32), 0, ep + 1
+        else:
+            o = nxt[i]
+    data = {
+        "observations": obs, "next_observations": nxt,
+        "actions": rng.uniform(-1, 1, (n, act_dim)).astype(np.float32),
+        "rewards": rng.uniform(0, 1, n).astype(np.float32),
+        "terminals": terminals, "timeouts": timeouts,
+        "infos/qpos": rng.normal(size=(n, 6)).astype(np.float32),
+        "infos/qvel": rng.normal(size=(n, 6)).astype(np.float32),
+        "metadata/algorithm": np.bytes_("SAC"),
+    }
+    with h5py.File(path, "w") as f:
+        for k, v in data.items():
+            if k not in drop:
+                f.create_dataset(k, data=v)
+        for k, v in (attrs or {}).items():
+            f.attrs[k] = v
+    return data
+
+
+def write_minari(root: Path, episodes=(30, 25, 40), obs_dim=HOPPER_OBS, act_dim=HOPPER_ACT,
+                 env_id="Hopper-v5", ref=(-20.0, 3000.0), seed=0):
+    """A Minari dataset directory: one group per episode, observations of length T+1."""
+    rng = np.random.default_rng(seed)
+    data_dir = root / "data"
+    data_dir.mkdir(parents=True, exist_ok=True)
+    eps = []
+    with h5py.File(data_dir / "main_data.hdf5", "w") as f:
+        for i, T in enumerate(episodes):
+            g = f.create_group(f"episode_{i}")
+            g.attrs["id"] = i
+            term = np.zeros(T, bool)
+            trunc = np.zeros(T, bool)
+            (term if i % 2 == 0 else trunc)[-1] = True
+            ep = {"observations": rng.normal(size=(T + 1, obs_dim)).astype(np.float32),
+                  "actions": rng.uniform(-1, 1, (T, act_dim)).astype(np.float32),
+                  "rewards": rng.uniform(0, 1, T).astype(np.float32),
+                  "terminations": term, "truncations": trunc}
+            for k, v in ep.items():
+                g.create_dataset(k, data=v)
+            eps.append(ep)
+    meta = {"dataset_id": "mujoco/hopper/test-v0", "total_episodes": len(episodes),
+            "total_steps": int(sum(episodes)), "minari_version": "0.5.4",
+            "env_spec": json.dumps({"id": env_id, "entry_point": "gymnasium.envs.mujoco:HopperEnv",
+                                    "max_episode_steps": 1000}),
+            "ref_min_score": ref[0], "ref_max_score": ref[1]}
+    (data_dir / "metadata.json").write_text(json.dumps(meta))
+    return eps
+
+
+@pytest.fixture
+def data_dir(tmp_path, monkeypatch):
+    monkeypatch.setenv("QDOT_DATA_DIR", str(tmp_path / "qdot-data"))
+    return tmp_path / "qdot-data"

@@ -1,0 +1,141 @@
+"""Property tests of the convex potentials (SPEC §3): convexity, PSD Hessian, optimality of the
+coupling against POT's exact OT, and the Gaussian closed form of W_2^2.
+
+Parameters are perturbed away from the near-identity initialisation so that the guarantees
+(non-negative weights, convex activations) are what is tested, not the initial quadratic.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import ot
+import pytest
+import scipy.linalg
+
+from qdot.networks.potentials import identity_init, make_potential, transport
+
+OBS_DIM, ACT_DIM = 5, 3
+KINDS = ["icnn", "picnn"]
+
+
+def perturbed_params(kind, seed=0, scale=0.5):
+    net = make_potential(kind, (32, 32))
+    s, a = jnp.zeros((1, OBS_DIM)), jnp.zeros((1, ACT_DIM))
+    params = identity_init(net.init(jax.random.PRNGKey(seed), s, a))
+    leaves, tree = jax.tree_util.tree_flatten(params)
+    keys = jax.random.split(jax.random.PRNGKey(seed + 100), len(leaves))
+    leaves = [x + scale * jax.random.normal(k, x.shape) for x, k in zip(leaves, keys)]
+    return net, jax.tree_util.tree_unflatten(tree, leaves)
+
+
+def batch(seed, n):
+    k1, k2 = jax.random.split(jax.random.PRNGKey(seed))
+    return jax.random.normal(k1, (n, OBS_DIM)), jax.random.uniform(k2, (n, ACT_DIM), minval=-1, maxval=1)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_identity_at_init(kind):
+    net = make_potential(kind, (256, 256))
+    s, a = batch(0, 256)
+    params = identity_init(net.init(jax.random.PRNGKey(1), s, a))
+    t = transport(net.apply, params, s, a)
+    rel = float(jnp.linalg.norm(t - a) / jnp.linalg.norm(a))
+    assert rel < 0.05, rel
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_convex_along_random_segments(kind):
+    net, params = perturbed_params(kind)
+    s, a0 = batch(1, 512)
+    _, a1 = batch(2, 512)
+    lam = jax.random.uniform(jax.random.PRNGKey(3), (512, 1))
+    f = lambda a: net.apply(params, s, a)
+    lhs = f(lam * a0 + (1 - lam) * a1)
+    rhs = lam[:, 0] * f(a0) + (1 - lam[:, 0]) * f(a1)
+    scale = 1.0 + jnp.abs(rhs)
+    assert float(jnp.max((lhs - rhs) / scale)) <= 1e-5
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_hessian_in_action_is_psd(kind):
+    net, params = perturbed_params(kind, seed=4)
+    s, a = batch(5, 64)
+    hess = jax.vmap(jax.hessian(lambda si, ai: net.apply(params, si[None], ai[None])[0], argnums=1))(s, a)
+    eig = np.linalg.eigvalsh(np.asarray(hess, dtype=np.float64))
+    assert eig.min() >= -1e-4 * max(1.0, np.abs(eig).max()), eig.min()
+    assert eig.max() > 0
+
+
+def _coupling_ratio(a, t):
+    a, t = np.asarray(a, np.float64), np.asarray(t, np.float64)
+    n = len(a)
+    cost = ot.dist(a, t)  # squared Euclidean
+    exact = ot.emd2(np.full(n, 1 / n), np.full(n, 1 / n), cost)
+    identity = np.mean(np.sum((a - t) ** 2, axis=1))
+    return exact / identity
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_coupling_is_optimal_against_exact_ot(kind):
+    net, params = perturbed_params(kind, seed=6, scale=1.0)
+    s1, a = batch(7, 300)
+    s = jnp.broadcast_to(s1[:1], s1.shape)  # one state: T(s, .) is the map of one conditional
+    t = transport(net.apply, params, s, a)
+    assert float(jnp.mean(jnp.sum((t - a) ** 2, -1))) > 1e-3  # a real, non-trivial map
+    assert _coupling_ratio(a, t) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_exact_ot_check_catches_a_non_monotone_map():
+    # Negative control: a rotation by 90 degrees is not the gradient of a convex function, so the
+    # identity pairing is not optimal and the same check must report a ratio well below 1.
+    a = np.random.default_rng(0).uniform(-1, 1, (300, 2))
+    t = a @ np.array([[0.0, -1.0], [1.0, 0.0]])
+    assert _coupling_ratio(a, t) < 0.9
+
+
+def _gaussian_w2(m1, c1, m2, c2):
+    r2 = scipy.linalg.sqrtm(c2)
+    cross = scipy.linalg.sqrtm(r2 @ c1 @ r2)
+    return float(np.sum((m1 - m2) ** 2) + np.trace(c1 + c2 - 2 * np.real(cross)))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_fitted_map_matches_gaussian_closed_form(kind):
+    """Fit psi so that T # N(m1, C1) = N(m2, C2), matching only the distributions (a Sinkhorn
+    divergence between samples): Brenier then makes E||a - T(a)||^2 the closed-form W_2^2."""
+    from ott.geometry import pointcloud
+    from ott.tools import sinkhorn_divergence
+
+    rng = np.random.default_rng(0)
+    m1, m2 = np.array([0.0, 0.0]), np.array([0.5, -0.3])
+    c1 = np.array([[0.30, 0.05], [0.05, 0.15]])
+    c2 = np.array([[0.10, -0.04], [-0.04, 0.25]])
+    l1, l2 = np.linalg.cholesky(c1), np.linalg.cholesky(c2)
+    net = make_potential(kind, (64, 64))
+    s = jnp.zeros((256, 1))
+    params = identity_init(net.init(jax.random.PRNGKey(0), s, jnp.zeros((256, 2))))
+    opt = optax.adam(3e-3)
+    opt_state = opt.init(params)
+
+    def loss(p, x, y):
+        tx = transport(net.apply, p, s, x)
+        return sinkhorn_divergence.sinkhorn_divergence(
+            pointcloud.PointCloud, tx, y, epsilon=1e-2)[0]
+
+    @jax.jit
+    def step(p, o, x, y):
+        val, g = jax.value_and_grad(loss)(p, x, y)
+        upd, o = opt.update(g, o, p)
+        return optax.apply_updates(p, upd), o, val
+
+    for i in range(400):
+        x = jnp.asarray(m1 + rng.standard_normal((256, 2)) @ l1.T, jnp.float32)
+        y = jnp.asarray(m2 + rng.standard_normal((256, 2)) @ l2.T, jnp.float32)
+        params, opt_state, _ = step(params, opt_state, x, y)
+    x = jnp.asarray(m1 + rng.standard_normal((20000, 2)) @ l1.T, jnp.float32)
+    tx = np.asarray(transport(net.apply, params, jnp.zeros((20000, 1)), x))
+    learned = float(np.mean(np.sum((np.asarray(x) - tx) ** 2, -1)))
+    expected = _gaussian_w2(m1, c1, m2, c2)
+    np.testing.assert_allclose(tx.mean(0), m2, atol=0.06)  # it really maps onto the target
+    assert learned == pytest.approx(expected, rel=0.15), (learned, expected)
