@@ -1,0 +1,118 @@
+"""One harness for every algorithm: update, act, save/load, and the same seed giving the same result."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from qdot import agents
+from qdot.training import checkpoint, loop
+
+OBS, ACT, B = 11, 3, 64
+SMALL = dict(hidden_dims=(64, 64))
+VARIANTS = {
+    "iql": ("iql", {}),
+    "qdot-icnn": ("qdot", dict(psi="icnn", psi_hidden_dims=(64, 64))),
+    "qdot-picnn": ("qdot", dict(psi="picnn", psi_hidden_dims=(64, 64))),
+}
+
+
+def make(variant, seed=0, total_steps=100):
+    name, extra = VARIANTS[variant]
+    algo = agents.get(name)
+    cfg = dataclasses.replace(algo.Config(), **SMALL, **extra)
+    return algo, algo.create(cfg, OBS, ACT, seed, total_steps)
+
+
+def batch(seed=0):
+    rng = np.random.default_rng(seed)
+    return {"observations": jnp.asarray(rng.normal(size=(B, OBS)), jnp.float32),
+            "actions": jnp.asarray(rng.uniform(-0.99, 0.99, (B, ACT)), jnp.float32),
+            "rewards": jnp.asarray(rng.normal(size=B), jnp.float32),
+            "masks": jnp.asarray(rng.integers(0, 2, B), jnp.float32),
+            "next_observations": jnp.asarray(rng.normal(size=(B, OBS)), jnp.float32)}
+
+
+def leaves(tree):
+    return [np.asarray(x) for x in jax.tree_util.tree_leaves(tree)]
+
+
+def same(a, b):
+    la, lb = leaves(a), leaves(b)
+    return len(la) == len(lb) and all(np.array_equal(x, y) for x, y in zip(la, lb))
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_update_changes_every_network_and_reports_finite_metrics(variant):
+    algo, agent = make(variant)
+    new, metrics = jax.jit(algo.update)(agent, batch())
+    for name in ("actor", "critic", "value") + (("psi",) if hasattr(agent, "psi") else ()):
+        assert not same(getattr(agent, name).params, getattr(new, name).params), name
+    # target critic moved by the Polyak rate towards the updated critic
+    rate = agent.config.target_update_rate
+    expect = jax.tree_util.tree_map(lambda p, t: rate * p + (1 - rate) * t, new.critic.params,
+                                    agent.target_critic_params)
+    for x, y in zip(leaves(expect), leaves(new.target_critic_params)):
+        np.testing.assert_allclose(x, y, rtol=1e-6, atol=1e-7)
+    assert all(np.isfinite(v) for v in jax.device_get(metrics).values())
+    expected_keys = {"value_loss", "critic_loss", "actor_loss", "adv_mean", "awr_weight_mean"}
+    if hasattr(agent, "psi"):
+        expected_keys |= {"psi_loss", "w2_sq", "transport_dist", "transport_outside_frac"}
+    assert expected_keys <= set(metrics)
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_act_is_deterministic_and_in_the_box(variant):
+    algo, agent = make(variant)
+    obs = batch()["observations"]
+    a1, a2 = algo.act(agent, obs), algo.act(agent, obs)
+    assert a1.shape == (B, ACT)
+    np.testing.assert_array_equal(a1, a2)
+    assert float(jnp.max(jnp.abs(a1))) <= 1.0
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_save_load_round_trip(variant, tmp_path):
+    algo, agent = make(variant)
+    agent, _ = jax.jit(algo.update)(agent, batch(1))
+    state = {"agent": agent, "key": jax.random.PRNGKey(7), "step": np.int64(1)}
+    checkpoint.save(tmp_path, state)
+    _, fresh = make(variant, seed=123)
+    loaded = checkpoint.load(tmp_path, {"agent": fresh, "key": jax.random.PRNGKey(0), "step": np.int64(0)})
+    assert same(loaded["agent"], agent) and int(loaded["step"]) == 1
+    np.testing.assert_array_equal(loaded["key"], jax.random.PRNGKey(7))
+    # the loaded agent acts and learns exactly as the saved one
+    obs = batch(2)["observations"]
+    np.testing.assert_array_equal(algo.act(loaded["agent"], obs), algo.act(agent, obs))
+    up = jax.jit(algo.update)
+    assert same(up(loaded["agent"], batch(3))[0], up(agent, batch(3))[0])
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_same_seed_same_result(variant):
+    algo, _ = make(variant)
+    data = batch(4)
+    runs = []
+    for seed in (0, 0, 1):
+        _, agent = make(variant, seed=seed)
+        chunk = loop.make_train_chunk(algo.update, 5, 16)
+        agent, _, _ = chunk(agent, data, jax.random.PRNGKey(seed))
+        runs.append(agent)
+    assert same(runs[0], runs[1])
+    assert not same(runs[0], runs[2])
+
+
+def test_qdot_alpha_controls_the_transport():
+    """Large alpha keeps T at the identity (behaviour cloning); small alpha lets it move."""
+    algo = agents.get("qdot")
+    dist = {}
+    for alpha in (1e4, 0.1):
+        cfg = dataclasses.replace(algo.Config(), **SMALL, psi_hidden_dims=(64, 64), alpha=alpha)
+        agent = algo.create(cfg, OBS, ACT, 0, 100)
+        chunk = loop.make_train_chunk(algo.update, 50, B)
+        agent, _, m = chunk(agent, batch(5), jax.random.PRNGKey(0))
+        dist[alpha] = float(m["transport_dist"])
+    assert dist[1e4] < 0.02
+    assert dist[0.1] > 3 * dist[1e4]

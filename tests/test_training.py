@@ -1,0 +1,128 @@
+"""End to end: a generated dataset, the CLI training and evaluating in real MuJoCo, re-evaluation,
+the Python API, and a killed run resumed to exactly the uninterrupted result."""
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+import pytest
+
+import qdot
+from qdot.cli import main
+from qdot.data.generate import make_dataset
+from qdot.training.config import RunConfig
+from qdot.training.run import config_from_dict, train_and_evaluate
+
+SMALL_NETS = ["--hidden-dims", "64", "64"]
+
+
+@pytest.fixture(scope="module")
+def hopper_random(tmp_path_factory):
+    """A small qdot-generated dataset (uniform random actions on Hopper-v5)."""
+    return make_dataset("hopper-random-v5", tmp_path_factory.mktemp("data"), seed=0, size=3000)
+
+
+def test_generated_dataset_is_byte_identical(tmp_path):
+    a = make_dataset("hopper-random-v5", tmp_path / "a", seed=3, size=500)
+    b = make_dataset("hopper-random-v5", tmp_path / "b", seed=3, size=500)
+    c = make_dataset("hopper-random-v5", tmp_path / "c", seed=4, size=500)
+    digest = lambda p: hashlib.sha256(p.read_bytes()).hexdigest()
+    assert digest(a) == digest(b)
+    assert digest(a) != digest(c)
+
+
+@pytest.mark.parametrize("algo,extra", [("qdot", ["--psi-hidden-dims", "64", "64"]), ("iql", [])])
+def test_cli_trains_and_evaluates_in_mujoco(hopper_random, tmp_path, capsys, algo, extra):
+    run = tmp_path / "run"
+    main(["train", "--algo", algo, "--dataset", str(hopper_random), "--steps", "300", "--seed", "1",
+          "--eval-interval", "150", "--eval-episodes", "2", "--steps-per-call", "150",
+          "--workdir", str(run), "--no-progress", *SMALL_NETS, *extra])
+    out = capsys.readouterr().out
+    assert "normalized score" in out
+    final = json.loads((run / "final.json").read_text())
+    for key in ("normalized_score", "return", "steps", "seed", "algo", "dataset", "qdot_version",
+                "commit", "machine", "command"):
+        assert key in final
+    assert final["steps"] == 300 and final["seed"] == 1 and final["algo"] == algo
+    evals = [json.loads(x) for x in (run / "evaluations.jsonl").read_text().splitlines()]
+    assert [e["step"] for e in evals] == [150, 300]
+    assert all(len(e["returns"]) == 2 for e in evals)
+    assert final["normalized_score"] == evals[-1]["normalized_score"]
+    metrics = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [m["step"] for m in metrics] == [150, 300]
+    if algo == "qdot":
+        assert {"w2_sq", "transport_dist", "transport_outside_frac", "adv_mean"} <= set(metrics[-1])
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["agent"]["hidden_dims"] == [64, 64] and cfg["data"]["env_id"] == "Hopper-v5"
+
+    # re-evaluation of the checkpoint reproduces the last evaluation (same seeds, same policy)
+    main(["eval", str(run), "--episodes", "2"])
+    line = json.loads(capsys.readouterr().out.splitlines()[0])
+    assert line["returns"] == pytest.approx(evals[-1]["returns"])
+
+    # the Python API
+    r = qdot.load_run(run)
+    obs = np.zeros((4, 11), np.float32)
+    assert r.act(obs).shape == (4, 3)
+    if algo == "qdot":
+        acts = np.full((4, 3), 0.5, np.float32)
+        t = r.transport(obs, acts)
+        assert t.shape == (4, 3) and np.all(np.isfinite(t))
+    else:
+        with pytest.raises(ValueError):
+            r.transport(obs, obs[:, :3])
+
+
+def test_existing_run_is_not_overwritten(hopper_random, tmp_path, capsys):
+    args = ["train", "--algo", "iql", "--dataset", str(hopper_random), "--steps", "100",
+            "--eval-interval", "100", "--eval-episodes", "1", "--steps-per-call", "100",
+            "--workdir", str(tmp_path / "r"), "--no-progress", *SMALL_NETS]
+    main(args)
+    with pytest.raises(SystemExit) as exc:
+        main(args)
+    assert exc.value.code == 2 and "--resume" in capsys.readouterr().err
+
+
+def _run_config(data, workdir):
+    return RunConfig(algo="qdot", dataset=str(data), steps=1200, eval_interval=300, eval_episodes=2,
+                     steps_per_call=100, workdir=str(workdir), progress=False)
+
+
+def test_killed_run_resumes_to_the_uninterrupted_result(hopper_random, tmp_path):
+    cfg = config_from_dict("qdot", {"hidden_dims": [64, 64], "psi_hidden_dims": [64, 64]})
+    full = tmp_path / "full"
+    train_and_evaluate(_run_config(hopper_random, full), cfg)
+
+    killed = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "qdot.cli", "train", "--algo", "qdot", "--dataset", str(hopper_random),
+           "--steps", "1200", "--eval-interval", "300", "--eval-episodes", "2", "--steps-per-call", "100",
+           "--workdir", str(killed), "--no-progress", *SMALL_NETS, "--psi-hidden-dims", "64", "64"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while time.time() < deadline:
+        ev = killed / "evaluations.jsonl"
+        if (killed / "checkpoint.msgpack").exists() and ev.exists() and ev.read_text().strip():
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (killed / "final.json").exists(), "the run finished before it could be killed"
+    steps_done = [json.loads(x)["step"] for x in (killed / "evaluations.jsonl").read_text().splitlines()]
+    assert steps_done and steps_done[-1] < 1200
+
+    main(["train", "--resume", str(killed)])
+    a, b = qdot.load_run(full), qdot.load_run(killed)
+    assert a.step == b.step == 1200
+    for x, y in zip(jax.tree_util.tree_leaves(a.agent), jax.tree_util.tree_leaves(b.agent)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert a.evaluations == b.evaluations
+    fa, fb = a.final, b.final
+    assert fa["normalized_score"] == fb["normalized_score"] and fa["return"] == fb["return"]
+    steps = lambda r: [json.loads(x)["step"] for x in (r.workdir / "metrics.jsonl").read_text().splitlines()]
+    assert steps(a) == steps(b) == list(range(100, 1300, 100))
