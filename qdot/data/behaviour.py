@@ -1,0 +1,214 @@
+"""Training the behaviour policies of the generated datasets (SAC on Gymnasium MuJoCo ``-v5``).
+
+``train_behaviour(env_id, out_dir, ...)`` writes into ``out_dir``:
+
+* ``policies/step_<N>.msgpack``  actor parameters every ``snapshot_every`` steps (small; shipped);
+* ``evals.jsonl``                 the deterministic return of every snapshot (``eval_episodes`` episodes);
+* ``actions.npy``                 every action taken, in order. With the reset seeds (seed + episode
+                                  index) this reproduces the replay buffer exactly by re-simulation
+                                  in MuJoCo, which is how medium-replay is rebuilt without storing it;
+* ``state/``                      the full resumable state (agent, buffer, simulator state, RNGs),
+                                  written atomically every ``state_every`` steps (large; not shipped).
+
+Environment steps and updates alternate in blocks of ``update_every`` (SpinningUp's SAC schedule:
+after each block of env steps, as many updates in one compiled call).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import serialization
+
+from qdot.agents import sac
+from qdot.training import evaluation
+
+BUFFER_KEYS = ("observations", "actions", "rewards", "masks", "next_observations")
+
+
+@dataclasses.dataclass
+class BehaviourConfig:
+    """How a behaviour policy is trained."""
+
+    env_id: str = "Hopper-v5"
+    """Gymnasium task."""
+    total_steps: int = 1_000_000
+    """Environment steps (D4RL's SAC: 1M for hopper and walker2d)."""
+    seed: int = 0
+    """Seed of the networks, exploration and the simulator resets."""
+    learning_starts: int = 10_000
+    """Uniform random actions before the first update."""
+    update_every: int = 50
+    """Environment steps per block; each block is followed by as many SAC updates."""
+    batch_size: int = 256
+    """SAC minibatch size."""
+    snapshot_every: int = 20_000
+    """Steps between policy snapshots (and their deterministic evaluation)."""
+    eval_episodes: int = 10
+    """Episodes per snapshot evaluation."""
+    state_every: int = 50_000
+    """Steps between full resumable states."""
+
+
+def _insert(buffer, block, start):
+    return {k: jax.lax.dynamic_update_slice_in_dim(buffer[k], block[k], start, axis=0) for k in buffer}
+
+
+def _make_train_block(n_updates: int, batch_size: int):
+    def block(agent, buffer, size, key):
+        def body(agent, k):
+            idx = jax.random.randint(k, (batch_size,), 0, size)
+            return sac.update(agent, {name: v[idx] for name, v in buffer.items()})
+
+        key, sub = jax.random.split(key)
+        agent, metrics = jax.lax.scan(body, agent, jax.random.split(sub, n_updates))
+        return agent, key, jax.tree_util.tree_map(jnp.mean, metrics)
+
+    return jax.jit(block)
+
+
+def replay_actions(env_id: str, actions: np.ndarray, seed: int) -> dict[str, np.ndarray]:
+    """Re-simulate a recorded action sequence from the same reset seeds (seed + episode index).
+
+    MuJoCo is deterministic, so this rebuilds a training run's replay buffer exactly (same
+    Gymnasium and MuJoCo versions) from its actions alone: medium-replay needs no stored buffer,
+    and a behaviour run can resume on a machine that kept only the small shipped files.
+    Returns the buffer arrays plus ``terminals`` and ``timeouts`` flags for D4RL's layout.
+    """
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    n = len(actions)
+    obs_dim = env.observation_space.shape[0]
+    out = {"observations": np.zeros((n, obs_dim), np.float32), "next_observations": np.zeros((n, obs_dim), np.float32),
+           "actions": np.asarray(actions, np.float32), "rewards": np.zeros(n, np.float32),
+           "masks": np.ones(n, np.float32), "terminals": np.zeros(n, bool), "timeouts": np.zeros(n, bool)}
+    episode = 0
+    obs, _ = env.reset(seed=seed)
+    for i in range(n):
+        next_obs, reward, term, trunc, _ = env.step(out["actions"][i])
+        out["observations"][i], out["next_observations"][i], out["rewards"][i] = obs, next_obs, reward
+        out["masks"][i] = 0.0 if term else 1.0
+        out["terminals"][i], out["timeouts"][i] = term, trunc and not term
+        obs = next_obs
+        if term or trunc:
+            episode += 1
+            obs, _ = env.reset(seed=seed + episode)
+    return out
+
+
+def _save_state(out: Path, state: dict, buffer_np: dict, env_state: dict) -> None:
+    tmp = out / "state.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    (tmp / "agent.msgpack").write_bytes(serialization.to_bytes(state))
+    np.savez(tmp / "buffer.npz", **buffer_np)
+    (tmp / "env.json").write_text(json.dumps(env_state))
+    final = out / "state"
+    old = out / "state.old"
+    shutil.rmtree(old, ignore_errors=True)
+    if final.exists():
+        os.replace(final, old)
+    os.replace(tmp, final)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def train_behaviour(cfg: BehaviourConfig, out_dir, log=print) -> Path:
+    import gymnasium as gym
+
+    out = Path(out_dir)
+    (out / "policies").mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2))
+    env = gym.make(cfg.env_id)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    agent = sac.create(sac.SACConfig(), obs_dim, act_dim, cfg.seed)
+    key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 1)
+    np_rng = np.random.default_rng(cfg.seed)
+    buffer = {k: np.zeros((cfg.total_steps, d), np.float32) for k, d in
+              (("observations", obs_dim), ("actions", act_dim), ("next_observations", obs_dim))}
+    buffer |= {"rewards": np.zeros(cfg.total_steps, np.float32), "masks": np.zeros(cfg.total_steps, np.float32)}
+    step, episode = 0, 0
+    obs, _ = env.reset(seed=cfg.seed)
+    if (out / "state").exists():
+        template = {"agent": agent, "key": key}
+        state = serialization.from_bytes(template, (out / "state" / "agent.msgpack").read_bytes())
+        agent, key = state["agent"], state["key"]
+        es = json.loads((out / "state" / "env.json").read_text())
+        if (out / "state" / "buffer.npz").exists():
+            with np.load(out / "state" / "buffer.npz") as saved:
+                for k in BUFFER_KEYS:
+                    buffer[k][: len(saved[k])] = saved[k]
+        else:  # only the shipped files survived: rebuild the buffer by re-simulation
+            replayed = replay_actions(cfg.env_id, np.load(out / "actions.npy")[: es["step"]], cfg.seed)
+            for k in BUFFER_KEYS:
+                buffer[k][: es["step"]] = replayed[k]
+        step, episode = es["step"], es["episode"]
+        np_rng.bit_generator.state = es["np_rng"]
+        env.reset(seed=cfg.seed + episode)
+        env.unwrapped.set_state(np.asarray(es["qpos"]), np.asarray(es["qvel"]))
+        env._elapsed_steps = es["elapsed"]  # the TimeLimit wrapper's counter
+        obs = np.asarray(es["obs"], np.float32)
+        log(f"resumed {cfg.env_id} at step {step}")
+    dev_buffer = {k: jnp.asarray(v) for k, v in buffer.items()}
+    insert = jax.jit(_insert, donate_argnums=0)
+    train_block = _make_train_block(cfg.update_every, cfg.batch_size)
+    policy_act = jax.jit(lambda p, o, k: sac.act(agent.actor.apply_fn, p, o, k))
+    det_act = jax.jit(lambda p, o: sac.act(agent.actor.apply_fn, p, o))
+    t0, metrics = time.time(), {}
+    while step < cfg.total_steps:
+        start = step
+        for _ in range(cfg.update_every):
+            if step < cfg.learning_starts:
+                action = np_rng.uniform(-1.0, 1.0, act_dim).astype(np.float32)
+            else:
+                key, k = jax.random.split(key)
+                action = np.asarray(policy_act(agent.actor.params, obs[None], k))[0]
+            next_obs, reward, term, trunc, _ = env.step(action)
+            buffer["observations"][step] = obs; buffer["actions"][step] = action
+            buffer["rewards"][step] = reward; buffer["masks"][step] = 0.0 if term else 1.0
+            buffer["next_observations"][step] = next_obs
+            step += 1
+            obs = next_obs
+            if term or trunc:
+                episode += 1
+                obs, _ = env.reset(seed=cfg.seed + episode)
+        block = {k: jnp.asarray(buffer[k][start:step]) for k in BUFFER_KEYS}
+        dev_buffer = insert(dev_buffer, block, start)
+        if step >= cfg.learning_starts:
+            agent, key, metrics = train_block(agent, dev_buffer, step, key)
+        if step % cfg.snapshot_every == 0 or step == cfg.total_steps:
+            (out / "policies" / f"step_{step:07d}.msgpack").write_bytes(serialization.to_bytes(agent.actor.params))
+            returns = evaluation.evaluate(lambda o: np.asarray(det_act(agent.actor.params, o)), cfg.env_id,
+                                          cfg.eval_episodes, cfg.seed)
+            rec = {"step": step, "return_mean": float(returns.mean()), "return_std": float(returns.std()),
+                   "episodes": cfg.eval_episodes, "wall_s": time.time() - t0,
+                   **{k: float(v) for k, v in jax.device_get(metrics).items()}}
+            with open(out / "evals.jsonl", "a") as f:
+                f.write(json.dumps(rec) + "\n")
+            log(json.dumps(rec))
+        if step % cfg.state_every == 0 or step == cfg.total_steps:
+            u = env.unwrapped
+            env_state = {"step": step, "episode": episode, "np_rng": np_rng.bit_generator.state,
+                         "qpos": u.data.qpos.tolist(), "qvel": u.data.qvel.tolist(),
+                         "elapsed": int(env._elapsed_steps), "obs": np.asarray(obs).tolist()}
+            _save_state(out, {"agent": agent, "key": key}, {k: v[:step] for k, v in buffer.items()}, env_state)
+            np.save(out / "actions.tmp.npy", buffer["actions"][:step])
+            os.replace(out / "actions.tmp.npy", out / "actions.npy")
+    return out
+
+
+if __name__ == "__main__":
+    import tyro
+
+    cfg = tyro.cli(BehaviourConfig)
+    name = cfg.env_id.split("-")[0].lower()
+    train_behaviour(cfg, Path("behaviour") / name, log=lambda m: print(m, flush=True, file=sys.stderr))
