@@ -139,3 +139,17 @@ def test_fitted_map_matches_gaussian_closed_form(kind):
     expected = _gaussian_w2(m1, c1, m2, c2)
     np.testing.assert_allclose(tx.mean(0), m2, atol=0.06)  # it really maps onto the target
     assert learned == pytest.approx(expected, rel=0.15), (learned, expected)
+
+
+def test_matmul_icnn_equals_otts_module():
+    net_ott = make_potential("icnn", (32, 32), icnn_impl="ott")
+    net_mm = make_potential("icnn", (32, 32), icnn_impl="matmul")
+    _, params = perturbed_params("icnn", seed=9)
+    s, a = batch(10, 128)
+    np.testing.assert_allclose(net_mm.apply(params, s, a), net_ott.apply(params, s, a), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(transport(net_mm.apply, params, s, a), transport(net_ott.apply, params, s, a),
+                               rtol=1e-4, atol=1e-5)
+    # the second-order gradient used by the psi step agrees too
+    g = lambda net: jax.grad(lambda p: jnp.sum(transport(net.apply, p, s, a) ** 2))(params)
+    for x, y in zip(jax.tree_util.tree_leaves(g(net_mm)), jax.tree_util.tree_leaves(g(net_ott))):
+        np.testing.assert_allclose(x, y, rtol=1e-3, atol=1e-4)

@@ -35,20 +35,50 @@ PICNN_INIT_SCALE = 1e-2
 PICNN_DIAG_BIAS_INIT = float(jnp.log(jnp.e - 1.0))
 
 
+def _posdef(p, x, rectifier):
+    """OTT's ``PosDefPotentials`` with matmuls: 1/2 x^2 @ rect(D) + 1/2 sum_r (x A_r)^2 + x B + c."""
+    y = 0.5 * (x**2) @ rectifier(p["diag_kernel"])
+    if "quad_kernel" in p:
+        y = y + 0.5 * jnp.sum(jnp.einsum("bd,pdr->bpr", x, p["quad_kernel"]) ** 2, axis=-1)
+    return y + x @ p["lin_kernel"] + p["bias"]
+
+
+def icnn_matmul_apply(p, x):
+    """OTT-JAX's ``ICNN.__call__`` (``pos_weights=True``, ReLU) on OTT's own parameter tree, written
+    with matrix products. OTT's layers broadcast (batch, dim, units) tensors for the diagonal
+    quadratic terms; with T = grad_a psi and its second-order gradient that made the psi step
+    2.8x slower on this CPU (11.9 ms vs 4.3 ms at batch 256, hopper shapes). The result equals
+    OTT's to float32 round-off (tests/test_potentials.py checks it)."""
+    n_hidden = len([k for k in p if k.startswith("w_zs_")])
+    z = nn.relu(_posdef(p["w_xs_0"], x, nn.softplus))
+    for i in range(n_hidden):
+        z = nn.relu(z @ nn.relu(p[f"w_zs_{i}"]["kernel"]) + _posdef(p[f"w_xs_{i + 1}"], x, nn.softplus))
+    z = z + _posdef(p["pos_def_potentials"], x, nn.relu)
+    return z[..., 0]
+
+
 class ICNNPotential(nn.Module):
     """psi_omega(s, a) = ICNN([s, a]) with OTT-JAX's ICNN (jointly convex, ``pos_weights=True``).
 
+    Parameters are always created by OTT's module. ``impl="ott"`` also evaluates with it;
+    ``impl="matmul"`` evaluates the same function with :func:`icnn_matmul_apply`.
     Call :func:`identity_init` on freshly initialised parameters so that T(s, a) ~ a at step 0.
     """
 
     hidden_dims: Sequence[int]
+    impl: str = "matmul"
 
     @nn.compact
     def __call__(self, observations: jnp.ndarray, actions: jnp.ndarray) -> jnp.ndarray:
         x = jnp.concatenate([observations, actions], axis=-1)
         icnn = ICNN(dim_data=x.shape[-1], dim_hidden=tuple(self.hidden_dims), pos_weights=True,
-                    init_fn=nn.initializers.normal(ICNN_INIT_SCALE))
-        return jnp.reshape(icnn(x), x.shape[:-1])
+                    init_fn=nn.initializers.normal(ICNN_INIT_SCALE), name="ICNN_0")
+        if self.impl == "ott" or self.is_initializing():
+            return jnp.reshape(icnn(x), x.shape[:-1])
+        if self.impl != "matmul":
+            raise ValueError(f"unknown ICNN implementation {self.impl!r} (expected 'matmul' or 'ott')")
+        flat = x.reshape((-1, x.shape[-1]))
+        return jnp.reshape(icnn_matmul_apply(self.variables["params"]["ICNN_0"], flat), x.shape[:-1])
 
 
 class PositiveDense(nn.Module):
@@ -123,9 +153,9 @@ def identity_init(params):
     return jax.tree_util.tree_map_with_path(fix, params)
 
 
-def make_potential(kind: str, hidden_dims: Sequence[int]) -> nn.Module:
+def make_potential(kind: str, hidden_dims: Sequence[int], icnn_impl: str = "matmul") -> nn.Module:
     if kind == "icnn":
-        return ICNNPotential(tuple(hidden_dims))
+        return ICNNPotential(tuple(hidden_dims), icnn_impl)
     if kind == "picnn":
         return PICNNPotential(tuple(hidden_dims))
     raise ValueError(f"unknown potential {kind!r} (expected 'icnn' or 'picnn')")
