@@ -29,3 +29,42 @@ def test_behaviour_training_resumes_exactly(tmp_path):
         replayed = replay_actions("Hopper-v5", np.load(full / "actions.npy"), seed=0)
         for k in ("observations", "next_observations", "rewards", "masks"):
             np.testing.assert_array_equal(buf[k], replayed[k])
+
+
+def test_ship_policies_and_make_every_kind(tmp_path):
+    import h5py
+
+    from qdot.data import load_dataset, policies
+    from qdot.data.generate import make_dataset
+    from qdot.training.config import RunConfig
+    from qdot.training.run import config_from_dict, train_and_evaluate
+
+    run = train_behaviour(BehaviourConfig(total_steps=600, **SMALL), tmp_path / "sac", log=lambda m: None)
+    root = tmp_path / "policies"
+    meta = policies.ship(run, "Hopper-v5", root=root, episodes=3)
+    assert meta["expert_step"] == 600 and meta["medium_step"] in (200, 400)
+    assert (root / "Hopper-v5" / "expert.msgpack").exists()
+    data = tmp_path / "data"
+    sizes = {}
+    for kind in ("medium", "expert", "medium-replay", "medium-expert"):
+        path = make_dataset(f"hopper-{kind}-v5", data, size=300, policy_root=root)
+        with h5py.File(path) as f:
+            sizes[kind] = len(f["rewards"])
+            assert f.attrs["ref_max_score"] == meta["expert_return_deterministic"]
+            assert f.attrs["ref_min_score"] == meta["random_return"]
+            assert {"infos/qpos", "infos/qvel", "timeouts", "terminals", "next_observations"} <= set(
+                f.keys()) | {f"infos/{k}" for k in f["infos"].keys()}
+    assert sizes == {"medium": 300, "expert": 300, "medium-replay": meta["medium_step"], "medium-expert": 600}
+    # medium-replay is exactly the training buffer up to the medium snapshot
+    replay = make_dataset("hopper-medium-replay-v5", data, size=300, policy_root=root)
+    with h5py.File(replay) as f, np.load(run / "state" / "buffer.npz") as buf:
+        np.testing.assert_array_equal(f["observations"][()], buf["observations"][: meta["medium_step"]])
+        np.testing.assert_array_equal(f["rewards"][()], buf["rewards"][: meta["medium_step"]])
+    # read, train a few steps, evaluate in MuJoCo
+    ds = load_dataset(str(make_dataset("hopper-medium-expert-v5", data, size=300, policy_root=root)))
+    assert ds.env_id == "Hopper-v5" and len(ds.transitions) > 500
+    final = train_and_evaluate(
+        RunConfig(algo="qdot", dataset=str(ds.path), steps=100, eval_interval=100, eval_episodes=1,
+                  steps_per_call=100, workdir=str(tmp_path / "run"), progress=False),
+        config_from_dict("qdot", {"hidden_dims": [32, 32], "psi_hidden_dims": [32, 32]}))
+    assert final["steps"] == 100 and final["normalized_score"] is not None

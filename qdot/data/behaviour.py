@@ -82,27 +82,14 @@ def replay_actions(env_id: str, actions: np.ndarray, seed: int) -> dict[str, np.
     MuJoCo is deterministic, so this rebuilds a training run's replay buffer exactly (same
     Gymnasium and MuJoCo versions) from its actions alone: medium-replay needs no stored buffer,
     and a behaviour run can resume on a machine that kept only the small shipped files.
-    Returns the buffer arrays plus ``terminals`` and ``timeouts`` flags for D4RL's layout.
     """
     import gymnasium as gym
 
-    env = gym.make(env_id)
-    n = len(actions)
-    obs_dim = env.observation_space.shape[0]
-    out = {"observations": np.zeros((n, obs_dim), np.float32), "next_observations": np.zeros((n, obs_dim), np.float32),
-           "actions": np.asarray(actions, np.float32), "rewards": np.zeros(n, np.float32),
-           "masks": np.ones(n, np.float32), "terminals": np.zeros(n, bool), "timeouts": np.zeros(n, bool)}
-    episode = 0
-    obs, _ = env.reset(seed=seed)
-    for i in range(n):
-        next_obs, reward, term, trunc, _ = env.step(out["actions"][i])
-        out["observations"][i], out["next_observations"][i], out["rewards"][i] = obs, next_obs, reward
-        out["masks"][i] = 0.0 if term else 1.0
-        out["terminals"][i], out["timeouts"][i] = term, trunc and not term
-        obs = next_obs
-        if term or trunc:
-            episode += 1
-            obs, _ = env.reset(seed=seed + episode)
+    from qdot.data.generate import rollout_steps
+
+    actions = np.asarray(actions, np.float32)
+    out = rollout_steps(gym.make(env_id), lambda obs, i: actions[i], len(actions), seed)
+    out["masks"] = 1.0 - out["terminals"].astype(np.float32)
     return out
 
 

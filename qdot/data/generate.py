@@ -1,24 +1,29 @@
-"""Datasets qdot makes itself with D4RL's recipe on Gymnasium MuJoCo ``-v5`` tasks.
+"""Datasets qdot makes itself with D4RL's recipe on Gymnasium MuJoCo ``-v5`` tasks (SPEC §6).
 
-This module makes the ``random`` datasets (uniform actions, D4RL's recipe). Datasets from
-behaviour policies (medium, medium-replay, expert, medium-expert) need trained SAC policies, which
-are not shipped yet: asking for them gives a clear error.
+* random:        1M steps of uniform random actions;
+* medium:        1M steps of the stochastic medium SAC policy (about 1/3 of the expert's return);
+* expert:        1M steps of the stochastic expert SAC policy;
+* medium-replay: the SAC replay buffer up to the medium snapshot, rebuilt by re-simulating the
+                 shipped training actions from the training's reset seeds;
+* medium-expert: medium followed by expert.
 
-Files are written in D4RL's layout (observations, actions, next_observations, rewards, terminals,
-timeouts, infos/qpos, infos/qvel) with metadata as root attributes. The same id, size and seed give
-a byte-identical file: HDF5 object timestamps are off and no wall-clock time is stored.
+Behaviour policies come from :mod:`qdot.data.policies` (shipped inside the package). Files are
+written in D4RL's layout (observations, actions, next_observations, rewards, terminals, timeouts,
+infos/qpos, infos/qvel) with the metadata as root attributes. The same id, size and seed give a
+byte-identical file: HDF5 object timestamps are off and no wall-clock time is stored.
 """
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Optional
+from typing import Callable, Optional
 
 import h5py
+import jax
 import numpy as np
 
-from qdot.data import registry
+from qdot.data import policies, registry
 from qdot.data.transitions import DataError
 
 #: D4RL's datasets hold 1M transitions.
@@ -27,23 +32,37 @@ DEFAULT_SIZE = 1_000_000
 REFERENCE_EPISODES = 100
 #: Seed offset for the reference-return episodes, so they never share seeds with the data.
 REFERENCE_SEED_OFFSET = 10_000
+#: Seed offsets of the policy rollouts of medium and expert (distinct from training seeds).
+ROLLOUT_SEED_OFFSET = {"medium": 30_000, "expert": 40_000}
+
+Policy = Callable[[np.ndarray, int], np.ndarray]
 
 
-def _uniform_policy(env, rng: np.random.Generator):
+def uniform_policy(env, seed: int) -> Policy:
+    rng = np.random.default_rng(seed)
     low, high = env.action_space.low, env.action_space.high
-    return lambda obs: rng.uniform(low, high).astype(np.float32)
+    return lambda obs, i: rng.uniform(low, high).astype(np.float32)
 
 
-def rollout_steps(env, policy, n_steps: int, seed: int) -> dict[str, np.ndarray]:
-    """Collect exactly ``n_steps`` transitions, resetting on termination or truncation."""
+def sac_policy(actor, params, seed: int) -> Policy:
+    """The stochastic SAC policy, one fresh key per step (fold_in of the step index)."""
+    from qdot.agents import sac
+
+    base = jax.random.PRNGKey(seed)
+    sample = jax.jit(lambda o, i: sac.act(actor.apply, params, o[None], jax.random.fold_in(base, i))[0])
+    return lambda obs, i: np.asarray(sample(np.asarray(obs, np.float32), i))
+
+
+def rollout_steps(env, policy: Policy, n_steps: int, seed: int) -> dict[str, np.ndarray]:
+    """Exactly ``n_steps`` transitions; episode k is reset with ``seed + k``."""
     data = {k: [] for k in ("observations", "actions", "next_observations", "rewards", "terminals",
                             "timeouts", "infos/qpos", "infos/qvel")}
     episode = 0
     obs, _ = env.reset(seed=seed)
-    for _ in range(n_steps):
+    for i in range(n_steps):
         u = env.unwrapped
         qpos, qvel = u.data.qpos.copy(), u.data.qvel.copy()
-        action = policy(obs)
+        action = np.asarray(policy(obs, i), np.float32)
         next_obs, reward, terminated, truncated, _ = env.step(action)
         data["observations"].append(obs); data["actions"].append(action)
         data["next_observations"].append(next_obs); data["rewards"].append(reward)
@@ -53,31 +72,41 @@ def rollout_steps(env, policy, n_steps: int, seed: int) -> dict[str, np.ndarray]
         if terminated or truncated:
             episode += 1
             obs, _ = env.reset(seed=seed + episode)
-    # D4RL marks the last row of a file as a time-out when the episode did not end there.
-    if not (data["terminals"][-1] or data["timeouts"][-1]):
-        data["timeouts"][-1] = True
     dtypes = {"terminals": bool, "timeouts": bool}
     return {k: np.asarray(v, dtype=dtypes.get(k, np.float32)) for k, v in data.items()}
 
 
-def episode_returns(env, policy, episodes: int, seed: int) -> np.ndarray:
+def close_last_episode(arrays: dict) -> dict:
+    """D4RL marks the last row of a file as a time-out when the episode did not end there."""
+    if len(arrays["terminals"]) and not (arrays["terminals"][-1] or arrays["timeouts"][-1]):
+        arrays["timeouts"][-1] = True
+    return arrays
+
+
+def episode_returns(env, policy: Policy, episodes: int, seed: int) -> np.ndarray:
     out = []
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed + ep)
-        total, done = 0.0, False
+        total, done, i = 0.0, False, 0
         while not done:
-            obs, r, term, trunc, _ = env.step(policy(obs))
-            total += float(r)
-            done = term or trunc
+            obs, r, term, trunc, _ = env.step(policy(obs, i))
+            total, done, i = total + float(r), term or trunc, i + 1
         out.append(total)
     return np.asarray(out)
+
+
+def random_returns(env_id: str, episodes: int = REFERENCE_EPISODES, seed: int = REFERENCE_SEED_OFFSET):
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    return episode_returns(env, uniform_policy(env, seed), episodes, seed)
 
 
 def write_d4rl_file(path: Path, arrays: dict[str, np.ndarray], attrs: dict) -> None:
     """Write a D4RL-layout HDF5 file atomically and reproducibly (no timestamps)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
-    with h5py.File(tmp, "w", track_order=False) as f:
+    with h5py.File(tmp, "w") as f:
         for key in sorted(arrays):
             f.create_dataset(key, data=arrays[key], track_times=False)
         for key in sorted(attrs):
@@ -85,8 +114,60 @@ def write_d4rl_file(path: Path, arrays: dict[str, np.ndarray], attrs: dict) -> N
     os.replace(tmp, path)
 
 
+def _kind(dataset_id: str) -> str:
+    return dataset_id.split("-", 1)[1].rsplit("-v", 1)[0]
+
+
+def reference_returns(env_id: str, seed: int, policy_root: Path) -> dict:
+    """Random and expert returns of an environment: the shipped measurements when qdot's policies
+    exist, else a fresh random measurement and D4RL's expert return (marked provisional)."""
+    meta = policies.shipped(env_id, policy_root)
+    if meta:
+        return {"ref_min_score": meta["random_return"], "ref_max_score": meta["expert_return_deterministic"],
+                "ref_min_source": f"uniform random policy on {env_id}, mean of {meta['reference_episodes']} episodes",
+                "ref_max_source": f"qdot's SAC expert (step {meta['expert_step']}), deterministic, "
+                                  f"mean of {meta['reference_episodes']} episodes"}
+    env_name = env_id.split("-")[0].lower()
+    rnd = random_returns(env_id, REFERENCE_EPISODES, seed + REFERENCE_SEED_OFFSET)
+    return {"ref_min_score": float(rnd.mean()),
+            "ref_min_source": f"uniform random policy on {env_id}, mean of {REFERENCE_EPISODES} episodes",
+            "ref_max_score": float(registry.D4RL_REF[env_name][1]),
+            "ref_max_source": "D4RL v2 expert reference (provisional: qdot's expert is not shipped yet)"}
+
+
+def _collect(kind: str, env_id: str, size: int, seed: int, policy_root: Path) -> tuple[dict, dict]:
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    if kind == "random":
+        return close_last_episode(rollout_steps(env, uniform_policy(env, seed), size, seed)), {
+            "behaviour_policy": "uniform random actions", "behaviour_policy_step": 0}
+    meta = policies.shipped(env_id, policy_root)
+    if meta is None:
+        policies.load_policy(env_id, "medium", policy_root)  # raises the clear "not shipped" error
+    if kind in ("medium", "expert"):
+        actor, params = policies.load_policy(env_id, kind, policy_root)
+        s = seed + ROLLOUT_SEED_OFFSET[kind]
+        arrays = close_last_episode(rollout_steps(env, sac_policy(actor, params, s), size, s))
+        return arrays, {"behaviour_policy": f"SAC {kind} (stochastic)",
+                        "behaviour_policy_step": meta[f"{kind}_step"]}
+    if kind == "medium-replay":
+        with np.load(policies.policy_dir(env_id, policy_root) / "replay_actions.npz") as z:
+            actions = z["actions"]
+        arrays = rollout_steps(env, lambda obs, i: actions[i], len(actions), meta["replay_seed"])
+        return close_last_episode(arrays), {"behaviour_policy": "SAC replay buffer up to the medium snapshot",
+                                            "behaviour_policy_step": meta["medium_step"]}
+    if kind == "medium-expert":
+        med, _ = _collect("medium", env_id, size, seed, policy_root)
+        exp, _ = _collect("expert", env_id, size, seed, policy_root)
+        return {k: np.concatenate([med[k], exp[k]]) for k in med}, {
+            "behaviour_policy": "SAC medium then SAC expert (stochastic)",
+            "behaviour_policy_step": meta["expert_step"]}
+    raise DataError(f"unknown dataset kind {kind!r}")
+
+
 def make_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[int] = None,
-                 force: bool = False) -> Path:
+                 force: bool = False, policy_root: Path = policies.POLICY_ROOT) -> Path:
     """Make a generated ``-v5`` dataset and return its path (cached: an existing file is kept)."""
     import gymnasium as gym
     import mujoco
@@ -97,37 +178,19 @@ def make_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[i
     if not spec.generated:
         raise DataError(f"{dataset_id}: not a generated dataset id (expected one of "
                         f"{', '.join(registry.generated_ids())})")
-    kind = dataset_id.split("-", 1)[1].rsplit("-v", 1)[0]
-    if kind != "random":
-        raise DataError(f"{dataset_id}: the '{kind}' datasets need qdot's trained behaviour policies, "
-                        f"which are not shipped yet; only the *-random-v5 datasets can be made")
     size = size or DEFAULT_SIZE
-    path = spec.path if size == DEFAULT_SIZE else spec.path.with_name(f"{dataset_id}-n{size}.hdf5")
+    suffix = "" if size == DEFAULT_SIZE else f"-n{size}"
+    suffix += "" if seed == 0 else f"-seed{seed}"
+    path = spec.path.with_name(f"{dataset_id}{suffix}.hdf5")
     if path.exists() and not force:
         return path
-    env = gym.make(spec.env_id)
-    env.action_space.seed(seed)
-    arrays = rollout_steps(env, _uniform_policy(env, np.random.default_rng(seed)), size, seed)
-    ref_env = gym.make(spec.env_id)
-    ref_rng = np.random.default_rng(seed + REFERENCE_SEED_OFFSET)
-    random_returns = episode_returns(ref_env, _uniform_policy(ref_env, ref_rng), REFERENCE_EPISODES,
-                                     seed + REFERENCE_SEED_OFFSET)
-    env_name = dataset_id.split("-")[0]
+    kind = _kind(dataset_id)
+    arrays, behaviour = _collect(kind, spec.env_id, size, seed, Path(policy_root))
     attrs = {
-        "env_id": spec.env_id,
-        "dataset_id": dataset_id,
-        "gymnasium_version": gym.__version__,
-        "mujoco_version": mujoco.__version__,
-        "qdot_version": __version__,
-        "behaviour_policy": "uniform random actions",
-        "behaviour_policy_step": 0,
-        "seed": seed,
-        "size": size,
-        "ref_min_score": float(random_returns.mean()),
-        "ref_min_source": f"uniform random policy on {spec.env_id}, mean of {REFERENCE_EPISODES} episodes",
-        # Provisional until qdot's own expert exists: D4RL's expert return for the same robot.
-        "ref_max_score": float(registry.D4RL_REF[env_name][1]),
-        "ref_max_source": "D4RL v2 expert reference (provisional: qdot's expert is not trained yet)",
+        "env_id": spec.env_id, "dataset_id": dataset_id, "kind": kind,
+        "gymnasium_version": gym.__version__, "mujoco_version": mujoco.__version__,
+        "qdot_version": __version__, "seed": seed, "size": int(len(arrays["rewards"])),
+        **behaviour, **reference_returns(spec.env_id, seed, Path(policy_root)),
     }
     write_d4rl_file(path, arrays, attrs)
     return path
