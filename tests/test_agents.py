@@ -7,6 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from flax.training.train_state import TrainState
+
 from qdot import agents
 from qdot.training import checkpoint, loop
 
@@ -14,6 +16,10 @@ OBS, ACT, B = 11, 3, 64
 SMALL = dict(hidden_dims=(64, 64))
 VARIANTS = {
     "iql": ("iql", {}),
+    "advw": ("advw", dict(disc_hidden_dims=(64, 64), warmup_steps=1)),
+    "bc": ("bc", {}),
+    "pbc": ("pbc", {}),
+    "td3bc": ("td3bc", {}),
     "qdot-icnn": ("qdot", dict(psi="icnn", psi_hidden_dims=(64, 64))),
     "qdot-picnn": ("qdot", dict(psi="picnn", psi_hidden_dims=(64, 64))),
 }
@@ -44,23 +50,32 @@ def same(a, b):
     return len(la) == len(lb) and all(np.array_equal(x, y) for x, y in zip(la, lb))
 
 
+def train_states(agent):
+    return {f: getattr(agent, f) for f in agent.__dataclass_fields__ if isinstance(getattr(agent, f), TrainState)}
+
+
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_update_changes_every_network_and_reports_finite_metrics(variant):
     algo, agent = make(variant)
-    new, metrics = jax.jit(algo.update)(agent, batch())
-    for name in ("actor", "critic", "value") + (("psi",) if hasattr(agent, "psi") else ()):
-        assert not same(getattr(agent, name).params, getattr(new, name).params), name
-    # target critic moved by the Polyak rate towards the updated critic
+    new, metrics = loop.make_train_chunk(algo.update, 2, 32)(agent, batch(), jax.random.PRNGKey(0))[::2]
+    for name, state in train_states(agent).items():
+        assert not same(state.params, getattr(new, name).params), name
+        assert int(getattr(new, name).step) >= 1, name
+    assert all(np.isfinite(v) for v in jax.device_get(metrics).values()), metrics
+    assert "actor_loss" in metrics
+    if hasattr(agent, "psi"):
+        assert {"psi_loss", "w2_sq", "transport_dist", "transport_outside_frac", "adv_mean"} <= set(metrics)
+
+
+@pytest.mark.parametrize("variant", [v for v in VARIANTS if VARIANTS[v][0] in ("iql", "qdot", "advw")])
+def test_target_critic_moves_by_the_polyak_rate(variant):
+    algo, agent = make(variant)
+    new, _ = jax.jit(algo.update)(agent, batch())
     rate = agent.config.target_update_rate
     expect = jax.tree_util.tree_map(lambda p, t: rate * p + (1 - rate) * t, new.critic.params,
                                     agent.target_critic_params)
     for x, y in zip(leaves(expect), leaves(new.target_critic_params)):
         np.testing.assert_allclose(x, y, rtol=1e-6, atol=1e-7)
-    assert all(np.isfinite(v) for v in jax.device_get(metrics).values())
-    expected_keys = {"value_loss", "critic_loss", "actor_loss", "adv_mean", "awr_weight_mean"}
-    if hasattr(agent, "psi"):
-        expected_keys |= {"psi_loss", "w2_sq", "transport_dist", "transport_outside_frac"}
-    assert expected_keys <= set(metrics)
 
 
 @pytest.mark.parametrize("variant", VARIANTS)

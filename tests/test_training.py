@@ -126,3 +126,27 @@ def test_killed_run_resumes_to_the_uninterrupted_result(hopper_random, tmp_path)
     assert fa["normalized_score"] == fb["normalized_score"] and fa["return"] == fb["return"]
     steps = lambda r: [json.loads(x)["step"] for x in (r.workdir / "metrics.jsonl").read_text().splitlines()]
     assert steps(a) == steps(b) == list(range(100, 1300, 100))
+
+
+@pytest.mark.parametrize("algo", ["advw", "bc", "pbc", "td3bc"])
+def test_every_baseline_trains_and_evaluates(hopper_random, tmp_path, algo):
+    main(["train", "--algo", algo, "--dataset", str(hopper_random), "--steps", "100", "--eval-interval", "100",
+          "--eval-episodes", "1", "--steps-per-call", "100", "--workdir", str(tmp_path / algo), "--no-progress",
+          *SMALL_NETS])
+    final = json.loads((tmp_path / algo / "final.json").read_text())
+    assert final["algo"] == algo and final["steps"] == 100 and np.isfinite(final["return"])
+    r = qdot.load_run(tmp_path / algo)
+    assert r.act(np.zeros((2, 11), np.float32)).shape == (2, 3)
+
+
+def test_pbc_keeps_the_best_tenth_of_trajectories(hopper_random):
+    from qdot.agents import pbc
+    from qdot.data import load_dataset
+
+    ds = load_dataset(str(hopper_random))
+    kept = pbc.select_transitions(ds.transitions, ds.raw_rewards, pbc.PBCConfig())
+    # locomotion rewards are scaled by a positive constant, so the ranking is the raw one
+    all_returns = np.sort(ds.transitions.trajectory_returns())
+    n = int(np.ceil(0.1 * len(all_returns)))
+    np.testing.assert_allclose(np.sort(kept.trajectory_returns()), all_returns[-n:], rtol=1e-5)
+    assert len(kept) < len(ds.transitions)

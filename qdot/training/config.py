@@ -19,7 +19,7 @@ class RunConfig:
     """What one training run does. Hyperparameters of the algorithm live in its own config."""
 
     algo: str = "qdot"
-    """Algorithm: qdot or iql."""
+    """Algorithm: qdot, iql, advw, bc, pbc (10%BC) or td3bc."""
     dataset: str = DEFAULT_DATASET
     """Dataset id (``qdot data list``) or path to a D4RL .hdf5 file or a Minari dataset directory."""
     seed: int = 0

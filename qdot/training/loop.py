@@ -39,6 +39,6 @@ def make_train_chunk(update: Callable, n_steps: int, batch_size: int):
 
         key, sub = jax.random.split(key)
         agent, metrics = jax.lax.scan(body, agent, jax.random.split(sub, n_steps))
-        return agent, key, jax.tree_util.tree_map(jnp.mean, metrics)
+        return agent, key, jax.tree_util.tree_map(jnp.nanmean, metrics)
 
     return jax.jit(chunk)

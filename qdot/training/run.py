@@ -132,10 +132,18 @@ class _Progress:
             self.bar.stop()
 
 
-def _make_run_state(run: RunConfig, agent_config, dataset: Dataset):
+def training_transitions(algo, agent_config, dataset: Dataset):
+    """The transitions an algorithm trains on (10%BC keeps its best trajectories only)."""
+    if hasattr(algo, "select_transitions"):
+        return algo.select_transitions(dataset.transitions, dataset.raw_rewards, agent_config)
+    return dataset.transitions
+
+
+def _make_run_state(run: RunConfig, agent_config, dataset: Dataset, transitions):
     algo = agents.get(run.algo)
-    agent = algo.create(agent_config, dataset.transitions.obs_dim, dataset.transitions.act_dim,
-                        run.seed, run.steps)
+    agent = algo.create(agent_config, transitions.obs_dim, transitions.act_dim, run.seed, run.steps)
+    if hasattr(algo, "fit_data"):
+        agent = algo.fit_data(agent, transitions)
     key = jax.random.fold_in(jax.random.PRNGKey(run.seed), SAMPLING_KEY_SALT)
     return {"agent": agent, "key": key, "step": np.int64(0)}
 
@@ -169,14 +177,15 @@ def train_and_evaluate(run: RunConfig, agent_config=None, resume: bool = False,
         cfg_path.write_text(json.dumps(record, indent=2))
 
     algo = agents.get(run.algo)
-    state = _make_run_state(run, agent_config, dataset)
+    transitions = training_transitions(algo, agent_config, dataset)
+    state = _make_run_state(run, agent_config, dataset, transitions)
     if resume and checkpoint.exists(workdir):
         state = checkpoint.load(workdir, state)
     step = int(state["step"])
     for name in ("metrics.jsonl", "evaluations.jsonl"):
         _truncate_jsonl(workdir / name, step)
 
-    data = loop.to_device(dataset.transitions)
+    data = loop.to_device(transitions)
     chunks = {}
     act = jax.jit(algo.act)
     agent, key = state["agent"], state["key"]

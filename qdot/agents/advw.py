@@ -1,0 +1,135 @@
+"""AdvW: the paper's adversarial Wasserstein baseline (BRAC-style W_1 policy regularisation, SPEC §4).
+
+Value learning is IQL's (V by expectile regression on the target twin-Q minimum, Q by TD on V).
+The policy is a reparameterised tanh-squashed Gaussian (as in BRAC). Per step:
+
+1. V and Q exactly as IQL.
+2. ``disc_steps`` discriminator steps: c maximises the W_1 dual
+       E[c(s, a_pi)] - E[c(s, a_D)] - gp_weight * E[max(||grad_a c(s, a_hat)|| - 1, 0)^2],
+   a_hat = u * a_pi + (1 - u) * a_D at the same state, u ~ U(0, 1) (one-sided gradient penalty).
+3. The policy maximises E[min_k Q_k(s, a_pi)] - alpha * (E[c(s, a_pi)] - E[c(s, a_D)]); during the
+   first ``warmup_steps`` it only minimises the divergence (BRAC's warm start).
+4. Polyak update of the target critic.
+
+BRAC also trains an entropy temperature; the paper's description of AdvW does not mention one, so
+AdvW here has none.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+from flax.training.train_state import TrainState
+
+from qdot.agents import common
+from qdot.agents.sac import SquashedGaussianActor, sample_squashed
+from qdot.networks.critics import Critic, DoubleCritic, ValueCritic
+
+
+@dataclasses.dataclass(frozen=True)
+class AdvWConfig(common.ValueLearningConfig):
+    """AdvW hyperparameters (paper: alpha 3 locomotion, 1 antmaze, 30 kitchen; BRAC's discriminator)."""
+
+    alpha: float = 3.0
+    """Weight of the W_1 estimate in the policy objective."""
+    disc_hidden_dims: tuple[int, ...] = (300, 300)
+    """Hidden sizes of the discriminator c(s, a) (BRAC: 300 x 300)."""
+    disc_lr: float = 1e-3
+    """Adam learning rate of the discriminator (BRAC: 1e-3)."""
+    disc_steps: int = 3
+    """Discriminator steps per policy step (BRAC: 3)."""
+    gp_weight: float = 5.0
+    """Weight of the one-sided gradient penalty (BRAC: 5)."""
+    warmup_steps: int = 20_000
+    """Initial steps in which the policy only minimises the divergence (BRAC: 20k)."""
+
+
+PRESETS = {"locomotion": dict(expectile=0.7, alpha=3.0), "antmaze": dict(expectile=0.9, alpha=1.0),
+           "kitchen": dict(expectile=0.7, alpha=30.0)}
+Config = AdvWConfig
+
+
+class AdvWAgent(struct.PyTreeNode):
+    actor: TrainState
+    critic: TrainState
+    target_critic_params: dict
+    value: TrainState
+    disc: TrainState
+    step: jax.Array
+    rng: jax.Array
+    config: AdvWConfig = struct.field(pytree_node=False)
+
+
+def create(config: AdvWConfig, obs_dim: int, act_dim: int, seed: int, total_steps: int) -> AdvWAgent:
+    rng, k1, k2, k3, k4 = jax.random.split(jax.random.PRNGKey(seed), 5)
+    obs, act_ = jnp.zeros((1, obs_dim)), jnp.zeros((1, act_dim))
+    actor = SquashedGaussianActor(tuple(config.hidden_dims), act_dim)
+    critic, value = DoubleCritic(config.hidden_dims), ValueCritic(config.hidden_dims)
+    disc = Critic(tuple(config.disc_hidden_dims))
+    cp = critic.init(k2, obs, act_)
+    return AdvWAgent(
+        actor=common.new_state(actor, actor.init(k1, obs), common.actor_optimizer(config, total_steps)),
+        critic=common.new_state(critic, cp, optax.adam(config.critic_lr)), target_critic_params=cp,
+        value=common.new_state(value, value.init(k3, obs), optax.adam(config.value_lr)),
+        disc=common.new_state(disc, disc.init(k4, obs, act_), optax.adam(config.disc_lr)),
+        step=jnp.zeros((), jnp.int32), rng=rng, config=config)
+
+
+def w1_estimate(disc: TrainState, params, s, a_pi, a_data):
+    """E[c(s, a_pi)] - E[c(s, a_D)]."""
+    return jnp.mean(disc.apply_fn(params, s, a_pi)) - jnp.mean(disc.apply_fn(params, s, a_data))
+
+
+def gradient_penalty(disc: TrainState, params, s, a_hat, weight: float):
+    """weight * E[max(||grad_a c(s, a_hat)|| - 1, 0)^2] (one-sided)."""
+    g = jax.grad(lambda a: jnp.sum(disc.apply_fn(params, s, a)))(a_hat)
+    return weight * jnp.mean(jnp.maximum(jnp.linalg.norm(g, axis=-1) - 1.0, 0.0) ** 2)
+
+
+def update(agent: AdvWAgent, batch):
+    cfg = agent.config
+    s, a = batch["observations"], batch["actions"]
+    rng, k_disc, k_pi = jax.random.split(agent.rng, 3)
+    target_q_min = jnp.min(agent.critic.apply_fn(agent.target_critic_params, s, a), axis=0)
+    value, v_info = common.value_update(agent.value, target_q_min, batch, cfg.expectile)
+    critic, c_info = common.critic_update(agent.critic, value, batch, cfg.discount)
+
+    def disc_step(disc, key):
+        k1, k2 = jax.random.split(key)
+        mu, log_std = agent.actor.apply_fn(agent.actor.params, s)
+        a_pi = jax.lax.stop_gradient(sample_squashed(mu, log_std, k1)[0])
+        u = jax.random.uniform(k2, (a.shape[0], 1))
+        a_hat = u * a_pi + (1.0 - u) * a
+
+        def loss_fn(p):
+            w1 = w1_estimate(disc, p, s, a_pi, a)
+            return -w1 + gradient_penalty(disc, p, s, a_hat, cfg.gp_weight), w1
+
+        (loss, w1), g = jax.value_and_grad(loss_fn, has_aux=True)(disc.params)
+        return disc.apply_gradients(grads=g), (loss, w1)
+
+    disc, (d_loss, _) = jax.lax.scan(disc_step, agent.disc, jax.random.split(k_disc, cfg.disc_steps))
+    warm = agent.step < cfg.warmup_steps
+
+    def actor_loss(p):
+        mu, log_std = agent.actor.apply_fn(p, s)
+        a_pi = sample_squashed(mu, log_std, k_pi)[0]
+        w1 = w1_estimate(disc, disc.params, s, a_pi, a)
+        q = jnp.mean(jnp.min(critic.apply_fn(critic.params, s, a_pi), axis=0))
+        return jnp.where(warm, 0.0, -q) + cfg.alpha * w1, (w1, q)
+
+    (a_loss, (w1, q_pi)), g = jax.value_and_grad(actor_loss, has_aux=True)(agent.actor.params)
+    actor = agent.actor.apply_gradients(grads=g)
+    target = common.polyak(critic.params, agent.target_critic_params, cfg.target_update_rate)
+    agent = agent.replace(actor=actor, critic=critic, target_critic_params=target, value=value, disc=disc,
+                          step=agent.step + 1, rng=rng)
+    return agent, {**v_info, **c_info, "disc_loss": d_loss[-1], "w1": w1, "actor_loss": a_loss, "q_pi": q_pi}
+
+
+def act(agent, observations):
+    mu, _ = agent.actor.apply_fn(agent.actor.params, observations)
+    return jnp.tanh(mu)
