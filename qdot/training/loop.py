@@ -42,3 +42,24 @@ def make_train_chunk(update: Callable, n_steps: int, batch_size: int):
         return agent, key, jax.tree_util.tree_map(jnp.nanmean, metrics)
 
     return jax.jit(chunk)
+
+
+def stack_agents(agents_list):
+    """Stack K agents of one configuration along a new leading seed axis.
+
+    Each ``create`` call builds its own optimiser objects (static pytree metadata), so agents are
+    stacked leaf by leaf under the first agent's tree structure."""
+    treedef = jax.tree_util.tree_structure(agents_list[0])
+    leaves = zip(*[jax.tree_util.tree_leaves(a) for a in agents_list])
+    return jax.tree_util.tree_unflatten(treedef, [jnp.stack(x) for x in leaves])
+
+
+def unstack_agent(stacked, index: int):
+    return jax.tree_util.tree_map(lambda x: x[index], stacked)
+
+
+def make_vmapped_train_chunk(update: Callable, n_steps: int, batch_size: int):
+    """K independent seeds in one compiled call: ``make_train_chunk`` vectorised over the seed axis
+    of the agent and the key; the dataset is shared."""
+    chunk = make_train_chunk(update, n_steps, batch_size).__wrapped__
+    return jax.jit(jax.vmap(chunk, in_axes=(0, None, 0)))

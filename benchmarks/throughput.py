@@ -1,0 +1,226 @@
+"""Training throughput of qdot's agents, with FLOP counts, the machine's fp32 matmul peak and a peer.
+
+    python benchmarks/throughput.py [--quick] [--peer-python .venv-d3rlpy/bin/python]
+
+For IQL, Q-DOT (icnn and picnn), AdvW and TD3+BC on the hopper (11, 3) and halfcheetah (17, 6)
+shapes, at batch 256, it measures updates per second
+
+* ``all_cores``: one process, XLA's default threading;
+* ``per_core``:  one single-threaded process pinned to each core (taskset), total of all;
+* ``vmap_K``:    K = 1, 2, 4, 8 seeds vectorised in one process (total updates of all seeds).
+
+Each figure comes with FLOP per update (XLA's cost analysis of one update) and the fraction of the
+fp32 matmul peak measured by this script in the same run (256-wide matmuls chained in one compiled
+call). It then measures how step time grows with batch size, hidden width and dataset size, and
+runs d3rlpy's IQL (PyTorch) in its own virtual environment on the same synthetic data and batch.
+Output: ``benchmarks/results/throughput.json`` and ``throughput.md``, with the commit and machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from qdot import agents
+from qdot.training import loop
+
+ALGOS = {"iql": ("iql", {}), "qdot-icnn": ("qdot", {"psi": "icnn"}), "qdot-picnn": ("qdot", {"psi": "picnn"}),
+         "advw": ("advw", {}), "td3bc": ("td3bc", {})}
+SHAPES = {"hopper": (11, 3), "halfcheetah": (17, 6)}
+SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+HERE = Path(__file__).resolve().parent
+
+
+def synthetic(n: int, obs: int, act: int, seed: int = 0) -> dict:
+    rng = np.random.default_rng(seed)
+    arrays = {"observations": rng.normal(size=(n, obs)), "actions": rng.uniform(-1, 1, (n, act)),
+              "rewards": rng.normal(size=n), "masks": np.ones(n), "next_observations": rng.normal(size=(n, obs))}
+    return {k: jnp.asarray(v, jnp.float32) for k, v in arrays.items()}
+
+
+def _config(algo_key: str, hidden: int | None):
+    name, extra = ALGOS[algo_key]
+    algo = agents.get(name)
+    cfg = dataclasses.replace(algo.Config(), **extra)
+    if hidden:
+        widths = {f.name: (hidden, hidden) for f in dataclasses.fields(cfg) if f.name.endswith("hidden_dims")}
+        cfg = dataclasses.replace(cfg, **widths)
+    return algo, cfg
+
+
+def measure(algo: str, shape: str, batch: int = 256, n_data: int = 100_000, hidden: int | None = None,
+            k: int = 1, steps_per_call: int = 200, min_seconds: float = 4.0) -> dict:
+    """Updates per second (all seeds together) after compilation, and FLOP per update."""
+    obs, act = SHAPES[shape]
+    algo_key = algo
+    algo, cfg = _config(algo_key, hidden)
+    data = synthetic(n_data, obs, act)
+    made = [algo.create(cfg, obs, act, s, 1_000_000) for s in range(k)]
+    one_batch = loop.sample_batch(data, jax.random.PRNGKey(0), batch)
+    cost = jax.jit(algo.update).lower(made[0], one_batch).compile().cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    if k == 1:
+        agent, key = made[0], jax.random.PRNGKey(0)
+        chunk = loop.make_train_chunk(algo.update, steps_per_call, batch)
+    else:
+        agent, key = loop.stack_agents(made), jax.random.split(jax.random.PRNGKey(0), k)
+        chunk = loop.make_vmapped_train_chunk(algo.update, steps_per_call, batch)
+    t0 = time.perf_counter()
+    agent, key, m = chunk(agent, data, key)
+    jax.block_until_ready(m)
+    compile_s = time.perf_counter() - t0
+    calls, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < min_seconds or calls < 2:
+        agent, key, m = chunk(agent, data, key)
+        jax.block_until_ready(m)
+        calls += 1
+    dt = time.perf_counter() - t0
+    return {"algo": algo_key, "shape": shape, "batch": batch, "n_data": n_data, "hidden": hidden or 256,
+            "k": k, "updates_per_s": calls * steps_per_call * k / dt,
+            "flops_per_update": float(cost.get("flops", float("nan"))), "compile_s": compile_s}
+
+
+def matmul_peak(width: int = 256, chain: int = 2000) -> float:
+    """fp32 GFLOP/s of ``chain`` dependent (width x width) matmuls inside one compiled call."""
+    w = jax.random.normal(jax.random.PRNGKey(0), (width, width)) / np.sqrt(width)
+    x0 = jax.random.normal(jax.random.PRNGKey(1), (width, width))
+    f = jax.jit(lambda x: jax.lax.fori_loop(0, chain, lambda i, x: jnp.tanh(x @ w), x))
+    jax.block_until_ready(f(x0))
+    best = 0.0
+    for _ in range(3):
+        t0 = time.perf_counter()
+        jax.block_until_ready(f(x0))
+        best = max(best, 2 * width**3 * chain / (time.perf_counter() - t0) / 1e9)
+    return best
+
+
+def _worker_cmd(core: int, spec: dict) -> list[str]:
+    return ["taskset", "-c", str(core), sys.executable, str(Path(__file__).resolve()), "--worker", json.dumps(spec)]
+
+
+def per_core(spec: dict, cores: int) -> dict:
+    """Run one single-threaded pinned process per core at once; total their throughput."""
+    env = {**os.environ, "XLA_FLAGS": SINGLE_THREAD}
+    procs = [subprocess.Popen(_worker_cmd(c, spec), stdout=subprocess.PIPE, text=True, env=env)
+             for c in range(cores)]
+    outs = [json.loads(p.communicate()[0].strip().splitlines()[-1]) for p in procs]
+    return {**outs[0], "updates_per_s": sum(o["updates_per_s"] for o in outs), "processes": cores,
+            "per_process": [o["updates_per_s"] for o in outs]}
+
+
+def peer_d3rlpy(python: str, obs: int, act: int, batch: int, steps: int) -> dict | None:
+    script = HERE / "peers" / "d3rlpy_iql.py"
+    try:
+        out = subprocess.run([python, str(script), "--obs", str(obs), "--act", str(act), "--batch", str(batch),
+                              "--steps", str(steps)], capture_output=True, text=True, timeout=1800)
+    except (OSError, subprocess.TimeoutExpired) as err:
+        return {"error": str(err)}
+    if out.returncode != 0:
+        return {"error": out.stderr.strip().splitlines()[-1] if out.stderr.strip() else "failed"}
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def provenance() -> dict:
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=HERE).stdout.strip()
+    return {"commit": commit, "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
+            "machine": {"host": platform.node(), "processor": platform.processor(), "cpus": os.cpu_count(),
+                        "jax": jax.__version__, "backend": jax.default_backend(),
+                        "devices": [str(d) for d in jax.devices()]}}
+
+
+def to_markdown(res: dict) -> str:
+    peak = res["matmul_peak_gflops"]
+    lines = [f"# Throughput (commit `{res['commit'][:10]}`, {res['machine']['cpus']} CPUs, "
+             f"{res['machine']['backend']}, jax {res['machine']['jax']})", "",
+             f"Command: `{res['command']}`. fp32 matmul peak measured in this run: {peak:.1f} GFLOP/s "
+             f"(all cores), {res['matmul_peak_single_thread_gflops']:.1f} GFLOP/s (one thread).", "",
+             "| algo | shape | layout | updates/s | GFLOP/update | % of peak |", "|---|---|---|---:|---:|---:|"]
+    for r in res["rows"]:
+        gf = r["flops_per_update"] / 1e9
+        lines.append(f"| {r['algo']} | {r['shape']} | {r['layout']} | {r['updates_per_s']:.0f} | {gf:.3f} | "
+                     f"{100 * r['updates_per_s'] * gf / peak:.0f}% |")
+    if res.get("scaling"):
+        lines += ["", "## Scaling (all cores, hopper shapes)", "",
+                  "| algo | batch | hidden | dataset | updates/s | ms/update |", "|---|---:|---:|---:|---:|---:|"]
+        for r in res["scaling"]:
+            lines.append(f"| {r['algo']} | {r['batch']} | {r['hidden']} | {r['n_data']:,} | "
+                         f"{r['updates_per_s']:.0f} | {1000 / r['updates_per_s']:.2f} |")
+    if res.get("peer"):
+        lines += ["", "## Peer: d3rlpy IQL (PyTorch, same synthetic data and batch)", ""]
+        for shape, p in res["peer"].items():
+            if "updates_per_s" in p:
+                ours = next(r["updates_per_s"] for r in res["rows"]
+                            if r["algo"] == "iql" and r["shape"] == shape and r["layout"] == "all_cores")
+                lines.append(f"- {shape}: d3rlpy {p['updates_per_s']:.0f} updates/s (torch {p.get('torch')}, "
+                             f"d3rlpy {p.get('d3rlpy')}); qdot IQL {ours:.0f}: ratio {ours / p['updates_per_s']:.2f}x")
+            else:
+                lines.append(f"- {shape}: d3rlpy not measured ({p.get('error')})")
+    return "\n".join(lines) + "\n"
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--worker", help=argparse.SUPPRESS)
+    p.add_argument("--algos", default=",".join(ALGOS))
+    p.add_argument("--shapes", default=",".join(SHAPES))
+    p.add_argument("--ks", default="1,2,4,8")
+    p.add_argument("--seconds", type=float, default=4.0, help="timed seconds per figure")
+    p.add_argument("--no-scaling", action="store_true")
+    p.add_argument("--peer-python", default=str(HERE.parent / ".venv-d3rlpy" / "bin" / "python"))
+    p.add_argument("--peer-steps", type=int, default=3000)
+    p.add_argument("--out", default=str(HERE / "results" / "throughput"))
+    a = p.parse_args()
+    if a.worker:
+        print(json.dumps(measure(**json.loads(a.worker))))
+        return
+    cores = os.cpu_count() or 1
+    res = {**provenance(), "matmul_peak_gflops": matmul_peak(), "rows": [], "scaling": [], "peer": {}}
+    env1 = {**os.environ, "XLA_FLAGS": SINGLE_THREAD}
+    res["matmul_peak_single_thread_gflops"] = float(subprocess.run(
+        ["taskset", "-c", "0", sys.executable, "-c",
+         "import sys; sys.path.insert(0, %r); from throughput import matmul_peak; print(matmul_peak())" % str(HERE)],
+        capture_output=True, text=True, env=env1).stdout.strip().splitlines()[-1])
+    ks = [int(x) for x in a.ks.split(",")]
+    for shape in a.shapes.split(","):
+        for algo in a.algos.split(","):
+            base = {"algo": algo, "shape": shape, "min_seconds": a.seconds}
+            r = measure(**base)
+            res["rows"].append({**r, "layout": "all_cores"})
+            print(json.dumps(res["rows"][-1]), flush=True)
+            res["rows"].append({**per_core(base, cores), "layout": f"per_core x{cores}"})
+            print(json.dumps(res["rows"][-1]), flush=True)
+            for k in ks:
+                if k > 1:
+                    res["rows"].append({**measure(**base, k=k), "layout": f"vmap_{k}"})
+                    print(json.dumps(res["rows"][-1]), flush=True)
+    if not a.no_scaling:
+        for algo in ("iql", "qdot-icnn"):
+            for kw in ({"batch": 256}, {"batch": 1024}, {"batch": 4096}, {"hidden": 512}, {"hidden": 1024},
+                       {"n_data": 1_000_000}, {"n_data": 2_000_000}):
+                res["scaling"].append(measure(algo=algo, shape="hopper", min_seconds=a.seconds, **kw))
+                print(json.dumps(res["scaling"][-1]), flush=True)
+    if Path(a.peer_python).exists():
+        for shape in a.shapes.split(","):
+            obs, act = SHAPES[shape]
+            res["peer"][shape] = peer_d3rlpy(a.peer_python, obs, act, 256, a.peer_steps)
+            print(json.dumps(res["peer"][shape]), flush=True)
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(res, indent=2))
+    out.with_suffix(".md").write_text(to_markdown(res))
+    print(to_markdown(res))
+
+
+if __name__ == "__main__":
+    main()
