@@ -7,7 +7,8 @@ shapes, at batch 256, it measures updates per second
 
 * ``all_cores``: one process, XLA's default threading;
 * ``per_core``:  one single-threaded process pinned to each core (taskset), total of all;
-* ``vmap_K``:    K = 1, 2, 4, 8 seeds vectorised in one process (total updates of all seeds).
+* ``vmap_K``:    K = 2, 4, 8 seeds vectorised in one process (total updates of all seeds);
+* ``unroll_K``:  K seeds side by side in one compiled program, not batched (``loop.SeedGroup``).
 
 Each figure comes with FLOP per update (XLA's cost analysis of one update) and the fraction of the
 fp32 matmul peak measured by this script in the same run (256-wide matmuls chained in one compiled
@@ -60,7 +61,7 @@ def _config(algo_key: str, hidden: int | None):
 
 
 def measure(algo: str, shape: str, batch: int = 256, n_data: int = 100_000, hidden: int | None = None,
-            k: int = 1, steps_per_call: int = 200, min_seconds: float = 4.0) -> dict:
+            k: int = 1, layout: str = "vmap", steps_per_call: int = 200, min_seconds: float = 4.0) -> dict:
     """Updates per second (all seeds together) after compilation, and FLOP per update."""
     obs, act = SHAPES[shape]
     algo_key = algo
@@ -74,8 +75,9 @@ def measure(algo: str, shape: str, batch: int = 256, n_data: int = 100_000, hidd
         agent, key = made[0], jax.random.PRNGKey(0)
         chunk = loop.make_train_chunk(algo.update, steps_per_call, batch)
     else:
-        agent, key = loop.stack_agents(made), jax.random.split(jax.random.PRNGKey(0), k)
-        chunk = loop.make_vmapped_train_chunk(algo.update, steps_per_call, batch)
+        group = loop.SeedGroup(algo, layout, k)
+        agent, key = group.pack(made, list(jax.random.split(jax.random.PRNGKey(0), k)))
+        chunk = group.chunk(steps_per_call, batch)
     t0 = time.perf_counter()
     agent, key, m = chunk(agent, data, key)
     jax.block_until_ready(m)
@@ -201,8 +203,8 @@ def main():
             res["rows"].append({**per_core(base, cores), "layout": f"per_core x{cores}"})
             print(json.dumps(res["rows"][-1]), flush=True)
             for k in ks:
-                if k > 1:
-                    res["rows"].append({**measure(**base, k=k), "layout": f"vmap_{k}"})
+                for layout in ("vmap", "unroll") if k > 1 else ():
+                    res["rows"].append({**measure(**base, k=k, layout=layout), "layout": f"{layout}_{k}"})
                     print(json.dumps(res["rows"][-1]), flush=True)
     if not a.no_scaling:
         for algo in ("iql", "qdot-icnn"):

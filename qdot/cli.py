@@ -52,13 +52,13 @@ def _guess_domain(dataset: str, data_dir: Optional[str]) -> str:
 def cmd_train(argv: list[str]) -> None:
     from qdot import agents
     from qdot.training.config import DEFAULT_DATASET, RunConfig
-    from qdot.training.run import preset_config, resume_run, train_and_evaluate
+    from qdot.training.run import preset_config, resume_run, train_seeds
 
     command = "qdot train " + " ".join(shlex.quote(a) for a in argv)
     peek = _peek(argv, "--resume", "--algo", "--dataset", "--data-dir")
     if peek["resume"]:
-        final = resume_run(peek["resume"], command=command)
-        _print_final(final)
+        for final in resume_run(peek["resume"], command=command):
+            _print_final(final)
         return
     algo = peek["algo"] or "qdot"
     if algo not in agents.ALGOS:
@@ -72,8 +72,19 @@ def cmd_train(argv: list[str]) -> None:
                       default=args_t(run=RunConfig(algo=algo, dataset=dataset), agent=agent_default),
                       description=f"Train an agent ({algo} hyperparameters shown, with the {domain} preset). "
                                   f"`qdot train --resume DIR` continues a killed run.")
-    final = train_and_evaluate(parsed.run, parsed.agent, command=command)
-    _print_final(final)
+    try:
+        seeds = parsed.run.seed_list()
+    except ValueError as err:
+        raise DataError(str(err)) from None
+    finals = train_seeds(parsed.run, seeds, parsed.agent, command=command, seed_layout=parsed.run.seed_layout)
+    for final in finals:
+        _print_final(final)
+    scores = [f["normalized_score"] for f in finals if f["normalized_score"] is not None]
+    if len(scores) > 1:
+        import numpy as np
+
+        print(f"mean normalized score over {len(scores)} seeds: {np.mean(scores):.1f} "
+              f"± {np.std(scores, ddof=1) / np.sqrt(len(scores)):.1f} (standard error)")
 
 
 def _print_final(final: dict) -> None:

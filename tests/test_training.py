@@ -150,3 +150,25 @@ def test_pbc_keeps_the_best_tenth_of_trajectories(hopper_random):
     n = int(np.ceil(0.1 * len(all_returns)))
     np.testing.assert_allclose(np.sort(kept.trajectory_returns()), all_returns[-n:], rtol=1e-5)
     assert len(kept) < len(ds.transitions)
+
+
+@pytest.mark.parametrize("layout", ["unroll", "vmap"])
+def test_seeds_in_one_program_match_single_seed_runs(hopper_random, tmp_path, layout, capsys):
+    common = ["--algo", "iql", "--dataset", str(hopper_random), "--steps", "200", "--eval-interval", "100",
+              "--eval-episodes", "2", "--steps-per-call", "100", "--no-progress", *SMALL_NETS]
+    for seed in (0, 1):
+        main(["train", *common, "--seed", str(seed), "--workdir", str(tmp_path / f"single{seed}")])
+    main(["train", *common, "--seeds", "0,1", "--seed-layout", layout, "--workdir", str(tmp_path / "multi")])
+    assert "mean normalized score over 2 seeds" in capsys.readouterr().out
+    for seed in (0, 1):
+        one, many = qdot.load_run(tmp_path / f"single{seed}"), qdot.load_run(tmp_path / "multi" / f"s{seed}")
+        assert many.final["seed"] == seed and many.config["run"]["seed"] == seed
+        pairs = list(zip(jax.tree_util.tree_leaves(one.agent), jax.tree_util.tree_leaves(many.agent)))
+        if layout == "unroll":  # bit-identical to the single-seed run
+            for x, y in pairs:
+                np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+            assert one.evaluations == many.evaluations
+        else:  # vectorised: equal to float round-off
+            for x, y in pairs:
+                np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-3, atol=1e-4)
+            assert [e["step"] for e in one.evaluations] == [e["step"] for e in many.evaluations]

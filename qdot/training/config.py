@@ -24,6 +24,12 @@ class RunConfig:
     """Dataset id (``qdot data list``) or path to a D4RL .hdf5 file or a Minari dataset directory."""
     seed: int = 0
     """Seed of network initialisation, minibatch sampling and evaluation episodes."""
+    seeds: Optional[str] = None
+    """Several seeds in one compiled program, e.g. ``0,1,2`` (overrides --seed). Each seed gets its
+    own run directory: <workdir>/s<seed> when --workdir is given, else the single-seed default."""
+    seed_layout: str = "unroll"
+    """How --seeds share the program: ``unroll`` (side by side; bit-identical to single-seed runs)
+    or ``vmap`` (vectorised over the seed axis; equal to round-off; the layout for GPUs)."""
     steps: int = 1_000_000
     """Total gradient steps (paper: 1M)."""
     workdir: Optional[str] = None
@@ -55,3 +61,11 @@ class RunConfig:
         )
         out.steps_per_call = min(out.steps_per_call, out.eval_interval)
         return out
+
+    def seed_list(self) -> list[int]:
+        if not self.seeds:
+            return [self.seed]
+        try:
+            return [int(x) for x in str(self.seeds).split(",") if x.strip()]
+        except ValueError:
+            raise ValueError(f"--seeds {self.seeds!r}: expected comma-separated integers like 0,1,2") from None

@@ -23,11 +23,18 @@ def episode_seeds(run_seed: int, episodes: int) -> list[int]:
 def evaluate(policy: Callable[[np.ndarray], np.ndarray], env_id: str, episodes: int, run_seed: int,
              max_episode_steps: Optional[int] = None) -> np.ndarray:
     """Undiscounted returns of ``episodes`` deterministic episodes; ``policy`` maps (N, obs) -> (N, act)."""
+    return run_episodes(policy, env_id, episode_seeds(run_seed, episodes), max_episode_steps)
+
+
+def run_episodes(policy: Callable[[np.ndarray], np.ndarray], env_id: str, seeds: list[int],
+                 max_episode_steps: Optional[int] = None) -> np.ndarray:
+    """One episode per reset seed, all in lockstep; returns their undiscounted returns in order."""
     import gymnasium as gym
 
     kwargs = {"max_episode_steps": max_episode_steps} if max_episode_steps else {}
+    episodes = len(seeds)
     envs = [gym.make(env_id, **kwargs) for _ in range(episodes)]
-    obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, episode_seeds(run_seed, episodes))])
+    obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, seeds)])
     returns = np.zeros(episodes)
     alive = np.ones(episodes, dtype=bool)
     while alive.any():

@@ -63,3 +63,63 @@ def make_vmapped_train_chunk(update: Callable, n_steps: int, batch_size: int):
     of the agent and the key; the dataset is shared."""
     chunk = make_train_chunk(update, n_steps, batch_size).__wrapped__
     return jax.jit(jax.vmap(chunk, in_axes=(0, None, 0)))
+
+
+class SeedGroup:
+    """K seeds trained in one compiled call, in one of two layouts.
+
+    * ``unroll``: the K updates side by side in one program (no batching). Each seed computes
+      exactly what it computes alone, bit for bit.
+    * ``vmap``:   the update vectorised over a seed axis (``jax.vmap``). Batched matrix products
+      reorder float sums, so seeds match their single runs to round-off (about 1e-7 after 20
+      steps), not bitwise; on a GPU this is the layout whose throughput grows with K.
+    """
+
+    def __init__(self, algo, layout: str, n_seeds: int):
+        if layout not in ("unroll", "vmap"):
+            raise ValueError(f"unknown seed layout {layout!r} (expected 'unroll' or 'vmap')")
+        self.algo, self.layout, self.k = algo, layout, n_seeds
+        self._chunks = {}
+        if layout == "vmap" and n_seeds > 1:
+            self._act = jax.jit(jax.vmap(algo.act))
+        else:
+            self._act = jax.jit(lambda agents, obs: [algo.act(a, o) for a, o in zip(agents, obs)])
+
+    def vectorised(self) -> bool:
+        return self.layout == "vmap" and self.k > 1
+
+    def pack(self, agents_list, keys):
+        if self.vectorised():
+            return stack_agents(agents_list), jnp.stack(keys)
+        return list(agents_list), list(keys)
+
+    def unpack(self, agents, keys):
+        if self.vectorised():
+            return [unstack_agent(agents, i) for i in range(self.k)], [keys[i] for i in range(self.k)]
+        return list(agents), list(keys)
+
+    def chunk(self, n_steps: int, batch_size: int):
+        if n_steps not in self._chunks:
+            if self.vectorised():
+                self._chunks[n_steps] = make_vmapped_train_chunk(self.algo.update, n_steps, batch_size)
+            else:
+                one = make_train_chunk(self.algo.update, n_steps, batch_size).__wrapped__
+
+                def unrolled(agents, data, keys):
+                    outs = [one(a, data, k) for a, k in zip(agents, keys)]
+                    return [o[0] for o in outs], [o[1] for o in outs], [o[2] for o in outs]
+
+                self._chunks[n_steps] = jax.jit(unrolled)
+        return self._chunks[n_steps]
+
+    def metrics(self, metrics) -> list[dict]:
+        m = jax.device_get(metrics)
+        if self.vectorised():
+            return [{k: float(v[i]) for k, v in m.items()} for i in range(self.k)]
+        return [{k: float(v) for k, v in d.items()} for d in m]
+
+    def act(self, agents, obs: np.ndarray) -> np.ndarray:
+        """obs (K, E, obs_dim) -> actions (K, E, act_dim)."""
+        if self.vectorised():
+            return np.asarray(self._act(agents, obs))
+        return np.stack([np.asarray(a) for a in self._act(agents, list(obs))])

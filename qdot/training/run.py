@@ -148,16 +148,7 @@ def _make_run_state(run: RunConfig, agent_config, dataset: Dataset, transitions)
     return {"agent": agent, "key": key, "step": np.int64(0)}
 
 
-def train_and_evaluate(run: RunConfig, agent_config=None, resume: bool = False,
-                       command: Optional[str] = None) -> dict:
-    """Train ``run.algo`` on ``run.dataset``, evaluating and checkpointing; returns final.json's content."""
-    dataset = open_dataset(run)
-    run = run.resolved(dataset.domain)
-    if run.eval_interval % run.steps_per_call:
-        raise ValueError(f"steps_per_call ({run.steps_per_call}) must divide eval_interval ({run.eval_interval})")
-    if dataset.env_id is None:
-        raise DataError(f"{dataset.path}: no evaluation environment is known for this file; pass --env-id")
-    agent_config = agent_config or preset_config(run.algo, dataset.domain)
+def _prepare_workdir(run: RunConfig, agent_config, dataset: Dataset, resume: bool, command) -> Path:
     workdir = Path(run.workdir)
     if not resume and checkpoint.exists(workdir):
         raise DataError(f"{workdir}: already holds a run; continue it with `qdot train --resume {workdir}` "
@@ -175,60 +166,114 @@ def train_and_evaluate(run: RunConfig, agent_config=None, resume: bool = False,
             **provenance(command),
         }
         cfg_path.write_text(json.dumps(record, indent=2))
+    return workdir
+
+
+def seed_runs(run: RunConfig, seeds: list[int]) -> list[RunConfig]:
+    """One run config per seed; with several seeds an explicit workdir becomes their parent folder."""
+    if len(seeds) == 1:
+        return [dataclasses.replace(run, seed=seeds[0], seeds=None)]
+    return [dataclasses.replace(run, seed=s, seeds=None,
+                                workdir=None if run.workdir is None else f"{run.workdir}/s{s}")
+            for s in seeds]
+
+
+def train_and_evaluate(run: RunConfig, agent_config=None, resume: bool = False,
+                       command: Optional[str] = None) -> dict:
+    """Train ``run.algo`` on ``run.dataset``, evaluating and checkpointing; returns final.json's content."""
+    return train_seeds(run, [run.seed], agent_config, resume, command)[0]
+
+
+def train_seeds(run: RunConfig, seeds: list[int], agent_config=None, resume: bool = False,
+                command: Optional[str] = None, seed_layout: str = "unroll") -> list[dict]:
+    """Train one agent per seed in one compiled program (``seed_layout``: see ``loop.SeedGroup``).
+
+    Every seed gets its own run directory, in the same format as a single-seed run; each can also
+    be resumed alone with ``qdot train --resume DIR``."""
+    dataset = open_dataset(run)
+    runs = [r.resolved(dataset.domain) for r in seed_runs(run, list(seeds))]
+    run = runs[0]
+    if run.eval_interval % run.steps_per_call:
+        raise ValueError(f"steps_per_call ({run.steps_per_call}) must divide eval_interval ({run.eval_interval})")
+    if dataset.env_id is None:
+        raise DataError(f"{dataset.path}: no evaluation environment is known for this file; pass --env-id")
+    agent_config = agent_config or preset_config(run.algo, dataset.domain)
+    workdirs = [_prepare_workdir(r, agent_config, dataset, resume, command) for r in runs]
 
     algo = agents.get(run.algo)
     transitions = training_transitions(algo, agent_config, dataset)
-    state = _make_run_state(run, agent_config, dataset, transitions)
-    if resume and checkpoint.exists(workdir):
-        state = checkpoint.load(workdir, state)
-    step = int(state["step"])
-    for name in ("metrics.jsonl", "evaluations.jsonl"):
-        _truncate_jsonl(workdir / name, step)
+    states = []
+    for r, w in zip(runs, workdirs):
+        state = _make_run_state(r, agent_config, dataset, transitions)
+        states.append(checkpoint.load(w, state) if resume and checkpoint.exists(w) else state)
+    steps_at = sorted({int(st["step"]) for st in states})
+    if len(steps_at) > 1:
+        raise DataError(f"{', '.join(map(str, workdirs))}: the seeds' checkpoints are at different steps "
+                        f"{steps_at}; resume each alone with `qdot train --resume DIR`")
+    step = steps_at[0]
+    for w in workdirs:
+        for name in ("metrics.jsonl", "evaluations.jsonl"):
+            _truncate_jsonl(w / name, step)
 
+    group = loop.SeedGroup(algo, seed_layout, len(runs))
     data = loop.to_device(transitions)
-    chunks = {}
-    act = jax.jit(algo.act)
-    agent, key = state["agent"], state["key"]
-    progress = _Progress(run.progress, run.steps, step, f"{run.algo} {run.dataset} s{run.seed}")
-    last_eval, train_time, trained = None, 0.0, 0
+    agents_, keys = group.pack([st["agent"] for st in states], [st["key"] for st in states])
+    label = f"{run.algo} {run.dataset} s{','.join(str(r.seed) for r in runs)}"
+    progress = _Progress(run.progress, run.steps, step, label)
+    last_score, train_time, trained = None, 0.0, 0
     try:
         while step < run.steps:
             n = min(run.steps_per_call, run.steps - step)
-            if n not in chunks:
-                chunks[n] = loop.make_train_chunk(algo.update, n, run.batch_size)
             t0 = time.perf_counter()
-            agent, key, metrics = chunks[n](agent, data, key)
-            metrics = _floats(metrics)
+            agents_, keys, metrics = group.chunk(n, run.batch_size)(agents_, data, keys)
+            per_seed = group.metrics(metrics)
             dt = time.perf_counter() - t0
             step += n
             train_time, trained = train_time + dt, trained + n
-            sps = n / dt
-            _append(workdir / "metrics.jsonl", {"step": step, **metrics, "updates_per_s": sps})
+            for w, m in zip(workdirs, per_seed):
+                _append(w / "metrics.jsonl", {"step": step, **m, "updates_per_s": n / dt})
             if step % run.eval_interval == 0 or step == run.steps:
-                policy = lambda obs: np.asarray(act(agent, obs))
-                returns = evaluation.evaluate(policy, dataset.env_id, run.eval_episodes, run.seed,
-                                              dataset.max_episode_steps)
-                norm = dataset.normalize(returns)
-                last_eval = {"step": step, "return": float(returns.mean()), "returns": returns.tolist(),
-                             "normalized_score": None if norm is None else float(norm.mean()),
-                             "normalized_scores": None if norm is None else norm.tolist()}
-                _append(workdir / "evaluations.jsonl", last_eval)
-                checkpoint.save(workdir, {"agent": agent, "key": key, "step": np.int64(step)})
-            progress.update(step, sps, None if last_eval is None else last_eval["normalized_score"])
+                last_score = _evaluate_and_checkpoint(group, agents_, keys, runs, workdirs, dataset, step)
+            progress.update(step, n / dt, last_score)
     finally:
         progress.close()
 
-    evals = read_jsonl(workdir / "evaluations.jsonl")
-    last_eval = evals[-1]
-    final = {
-        "algo": run.algo, "dataset": run.dataset, "env_id": dataset.env_id, "seed": run.seed,
-        "steps": step, "normalized_score": last_eval["normalized_score"], "return": last_eval["return"],
-        "eval_episodes": run.eval_episodes,
-        "updates_per_s_this_session": (trained / train_time) if train_time else None,
-        **provenance(command),
-    }
-    (workdir / "final.json").write_text(json.dumps(final, indent=2))
-    return final
+    finals = []
+    for r, w in zip(runs, workdirs):
+        last_eval = read_jsonl(w / "evaluations.jsonl")[-1]
+        final = {
+            "algo": r.algo, "dataset": r.dataset, "env_id": dataset.env_id, "seed": r.seed,
+            "steps": step, "normalized_score": last_eval["normalized_score"], "return": last_eval["return"],
+            "eval_episodes": r.eval_episodes, "seeds_in_program": len(runs), "seed_layout": seed_layout,
+            "updates_per_s_this_session": (trained / train_time) if train_time else None,
+            **provenance(command),
+        }
+        (w / "final.json").write_text(json.dumps(final, indent=2))
+        finals.append(final)
+    return finals
+
+
+def _evaluate_and_checkpoint(group, agents_, keys, runs, workdirs, dataset: Dataset, step: int):
+    """All seeds' evaluation episodes in lockstep (one batched policy call per time step), then
+    one atomic checkpoint per seed. Returns the mean normalised score (for the progress bar)."""
+    episodes = runs[0].eval_episodes
+    seeds = [s for r in runs for s in evaluation.episode_seeds(r.seed, episodes)]
+    k = len(runs)
+
+    def policy(obs):
+        return group.act(agents_, obs.reshape(k, episodes, -1)).reshape(k * episodes, -1)
+
+    returns = evaluation.run_episodes(policy, dataset.env_id, seeds, dataset.max_episode_steps).reshape(k, episodes)
+    scores = []
+    for i, (agent, key) in enumerate(zip(*group.unpack(agents_, keys))):
+        norm = dataset.normalize(returns[i])
+        record = {"step": step, "return": float(returns[i].mean()), "returns": returns[i].tolist(),
+                  "normalized_score": None if norm is None else float(norm.mean()),
+                  "normalized_scores": None if norm is None else norm.tolist()}
+        _append(workdirs[i] / "evaluations.jsonl", record)
+        checkpoint.save(workdirs[i], {"agent": agent, "key": key, "step": np.int64(step)})
+        scores.append(record["normalized_score"])
+    return None if None in scores else float(np.mean(scores))
 
 
 def read_jsonl(path: Path) -> list[dict]:
@@ -238,15 +283,23 @@ def read_jsonl(path: Path) -> list[dict]:
     return [json.loads(ln) for ln in path.read_text().splitlines() if ln.strip()]
 
 
-def resume_run(workdir, command: Optional[str] = None) -> dict:
+def resume_run(workdir, command: Optional[str] = None) -> list[dict]:
+    """Continue a killed run; a folder of seed runs (``--seeds`` with ``--workdir``) resumes together."""
     workdir = Path(workdir)
     cfg_path = workdir / "config.json"
+    seed_dirs = sorted(workdir.glob("s*/config.json"))
+    if not cfg_path.exists() and seed_dirs:
+        cfgs = [json.loads(p.read_text()) for p in seed_dirs]
+        run = run_config_from_dict(cfgs[0]["run"])
+        run.workdir = str(workdir)
+        return train_seeds(run, [c["run"]["seed"] for c in cfgs], config_from_dict(cfgs[0]["algo"], cfgs[0]["agent"]),
+                           resume=True, command=command, seed_layout=run.seed_layout)
     if not cfg_path.exists():
         raise DataError(f"{cfg_path}: file not found (expected a run directory made by `qdot train`)")
     cfg = json.loads(cfg_path.read_text())
     run = run_config_from_dict(cfg["run"])
     run.workdir = str(workdir)
-    return train_and_evaluate(run, config_from_dict(cfg["algo"], cfg["agent"]), resume=True, command=command)
+    return [train_and_evaluate(run, config_from_dict(cfg["algo"], cfg["agent"]), resume=True, command=command)]
 
 
 @dataclasses.dataclass
