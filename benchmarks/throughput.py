@@ -37,6 +37,7 @@ from qdot import agents
 from qdot.training import loop
 
 ALGOS = {"iql": ("iql", {}), "qdot-icnn": ("qdot", {"psi": "icnn"}), "qdot-picnn": ("qdot", {"psi": "picnn"}),
+         "qdot-icnn-reuse": ("qdot", {"psi": "icnn", "reuse_transport": True}),
          "advw": ("advw", {}), "td3bc": ("td3bc", {})}
 SHAPES = {"hopper": (11, 3), "halfcheetah": (17, 6)}
 SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
@@ -146,12 +147,15 @@ def to_markdown(res: dict) -> str:
     lines = [f"# Throughput (commit `{res['commit'][:10]}`, {res['machine']['cpus']} CPUs, "
              f"{res['machine']['backend']}, jax {res['machine']['jax']})", "",
              f"Command: `{res['command']}`. fp32 matmul peak measured in this run: {peak:.1f} GFLOP/s "
-             f"(all cores), {res['matmul_peak_single_thread_gflops']:.1f} GFLOP/s (one thread).", "",
+             f"(one process, all cores), {res['matmul_peak_single_thread_gflops']:.1f} GFLOP/s (one thread). "
+             f"'% of peak' divides by the peak of the layout: one process on all cores uses the first; "
+             f"per-core processes use cores x the single-thread figure.", "",
              "| algo | shape | layout | updates/s | GFLOP/update | % of peak |", "|---|---|---|---:|---:|---:|"]
     for r in res["rows"]:
         gf = r["flops_per_update"] / 1e9
+        layout_peak = (res["matmul_peak_single_thread_gflops"] * r["processes"]) if "processes" in r else peak
         lines.append(f"| {r['algo']} | {r['shape']} | {r['layout']} | {r['updates_per_s']:.0f} | {gf:.3f} | "
-                     f"{100 * r['updates_per_s'] * gf / peak:.0f}% |")
+                     f"{100 * r['updates_per_s'] * gf / layout_peak:.0f}% |")
     if res.get("scaling"):
         lines += ["", "## Scaling (all cores, hopper shapes)", "",
                   "| algo | batch | hidden | dataset | updates/s | ms/update |", "|---|---:|---:|---:|---:|---:|"]
@@ -177,6 +181,8 @@ def main():
     p.add_argument("--algos", default=",".join(ALGOS))
     p.add_argument("--shapes", default=",".join(SHAPES))
     p.add_argument("--ks", default="1,2,4,8")
+    p.add_argument("--ks-for", default="iql:hopper,qdot-icnn:hopper",
+                   help="algo:shape pairs that get the K-seed rows (all pairs get the other layouts)")
     p.add_argument("--seconds", type=float, default=4.0, help="timed seconds per figure")
     p.add_argument("--no-scaling", action="store_true")
     p.add_argument("--peer-python", default=str(HERE.parent / ".venv-d3rlpy" / "bin" / "python"))
@@ -202,7 +208,7 @@ def main():
             print(json.dumps(res["rows"][-1]), flush=True)
             res["rows"].append({**per_core(base, cores), "layout": f"per_core x{cores}"})
             print(json.dumps(res["rows"][-1]), flush=True)
-            for k in ks:
+            for k in ks if f"{algo}:{shape}" in a.ks_for.split(",") else ():
                 for layout in ("vmap", "unroll") if k > 1 else ():
                     res["rows"].append({**measure(**base, k=k, layout=layout), "layout": f"{layout}_{k}"})
                     print(json.dumps(res["rows"][-1]), flush=True)

@@ -6,6 +6,9 @@
     qdot data make ID [--size N] [--seed S] [--data-dir D]
     qdot data info ID_OR_PATH
     qdot data list
+    qdot sweep --algos qdot,iql --datasets ID,... --seeds 0,1,2 --grid alpha=1,5,20 --steps N [--ray-address A]
+    qdot table RUNS... [--out results/table]
+    qdot plot {transport RUN | alpha SWEEP | curves RUNS...} [--out FILE.png]
 
 Bad input (a missing or malformed dataset, a wrong run directory) prints one ``qdot: error:`` line
 naming the file, the key and what was expected, and exits with status 2, without a traceback.
@@ -152,16 +155,82 @@ def cmd_data(argv: list[str]) -> None:
     else:
         root = registry.data_dir(_peek(rest, "--data-dir")["data_dir"])
         print(f"data folder: {root}")
+        from qdot.data import policies
+
         for ds in registry.known_ids():
             spec = registry.resolve(ds, root)
-            here = "local" if spec.path.exists() else ("can be made" if "-random-v5" in ds else
-                                                       ("needs behaviour policy" if spec.generated else "absent"))
+            makeable = spec.generated and ("-random-v5" in ds or policies.shipped(spec.env_id) is not None)
+            here = "local" if spec.path.exists() else ("can be made (qdot data make)" if makeable else
+                                                       ("needs a shipped behaviour policy" if spec.generated
+                                                        else "absent (download the D4RL file)"))
             print(f"  {ds:32s} {spec.env_id or '-':24s} {here}")
+
+
+def cmd_sweep(argv: list[str]) -> None:
+    from qdot.experiments.sweep import SweepConfig, run_sweep
+
+    cfg = tyro.cli(SweepConfig, args=argv, prog="qdot sweep")
+    try:
+        out = run_sweep(cfg)
+    except ValueError as err:
+        raise DataError(str(err)) from None
+    print(json.dumps(out))
+    if out["failed"]:
+        sys.exit(1)
+
+
+@dataclasses.dataclass
+class TableArgs:
+    runs: tyro.conf.Positional[tuple[str, ...]]
+    """Run directories, or folders holding them."""
+    out: str = "results/table"
+    """Output path without suffix: writes .md and .tex."""
+
+
+def cmd_table(argv: list[str]) -> None:
+    from qdot.experiments.table import write_table
+
+    a = tyro.cli(TableArgs, args=argv, prog="qdot table")
+    md, tex = write_table(a.runs, a.out)
+    print(md.read_text())
+    print(f"wrote {md} and {tex}")
+
+
+@dataclasses.dataclass
+class PlotArgs:
+    kind: tyro.conf.Positional[str]
+    """transport (one Q-DOT run), alpha (a sweep folder) or curves (runs)."""
+    runs: tyro.conf.Positional[tuple[str, ...]]
+    """Run directories or folders holding them."""
+    out: Optional[str] = None
+    """PNG path (default: results/<kind>.png)."""
+
+
+def cmd_plot(argv: list[str]) -> None:
+    from qdot.experiments import plots
+
+    a = tyro.cli(PlotArgs, args=argv, prog="qdot plot")
+    out = a.out or f"results/{a.kind}.png"
+    from pathlib import Path
+
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    if a.kind == "transport":
+        if len(a.runs) != 1:
+            raise DataError("qdot plot transport: expected exactly one Q-DOT run directory")
+        path = plots.plot_transport(a.runs[0], out)
+    elif a.kind == "alpha":
+        path = plots.plot_alpha(a.runs, out)
+    elif a.kind == "curves":
+        path = plots.plot_curves(a.runs, out)
+    else:
+        raise DataError(f"qdot plot {a.kind}: unknown figure (expected transport, alpha or curves)")
+    print(f"wrote {path}")
 
 
 def main(argv: Optional[list[str]] = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
-    commands = {"train": cmd_train, "eval": cmd_eval, "data": cmd_data}
+    commands = {"train": cmd_train, "eval": cmd_eval, "data": cmd_data, "sweep": cmd_sweep,
+                "table": cmd_table, "plot": cmd_plot}
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
         print(USAGE)
         sys.exit(0 if argv and argv[0] in ("-h", "--help") else 2)

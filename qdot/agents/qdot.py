@@ -12,7 +12,8 @@ Per step, on one minibatch (s, a, r, s', mask), in Algorithm 1's order:
 
 Choices where the paper is silent or departs from IQL, each a named option of :class:`QDOTConfig`:
 ``advantage_critic`` (paper: online Q_theta in eq. pi; IQL: target), ``clip_transport`` (open
-question of SPEC §3: clip T to the action box before the policy uses it; default off).
+question of SPEC §3: clip T to the action box before the policy uses it; default off),
+``reuse_transport`` (speed: one T per step instead of two; default off, the paper's order).
 """
 
 from __future__ import annotations
@@ -57,6 +58,9 @@ class QDOTConfig(common.ValueLearningConfig):
     """Hidden sizes of psi (paper: 2 x 256)."""
     advantage_critic: Literal["online", "target"] = "online"
     """Q in the advantage of eq. (pi): ``online`` Q_theta as the paper writes, or ``target`` as IQL does."""
+    reuse_transport: bool = False
+    """Speed option, a departure from Algorithm 1: the policy step regresses on the T computed in the
+    psi step (before psi's update) instead of recomputing T with the updated psi."""
     clip_transport: bool = False
     """Clip T(s, a) to the action box before the policy regresses on it (paper silent; default off)."""
 
@@ -123,7 +127,7 @@ def psi_update(psi: TrainState, critic: TrainState, target_critic_params, batch,
         "transport_dist": jnp.mean(jnp.sqrt(cost)),  # mean ||a - T||
         "transport_outside_frac": jnp.mean(jnp.any((t < ACTION_LOW) | (t > ACTION_HIGH), axis=-1)),
     }
-    return psi.apply_gradients(grads=grads), metrics
+    return psi.apply_gradients(grads=grads), metrics, t
 
 
 def update(agent: QDOTAgent, batch) -> tuple[QDOTAgent, dict]:
@@ -136,9 +140,11 @@ def update(agent: QDOTAgent, batch) -> tuple[QDOTAgent, dict]:
     # 2. Q by TD on the new V.
     critic, c_info = common.critic_update(agent.critic, value, batch, cfg.discount)
     # 3. psi through T, against the target critic.
-    psi, p_info = psi_update(agent.psi, critic, agent.target_critic_params, batch, cfg.alpha)
-    # 4. pi by AWR on the transported actions of the new psi, held constant.
-    t = jax.lax.stop_gradient(transport_map(psi, s, batch["actions"]))
+    psi, p_info, t_before = psi_update(agent.psi, critic, agent.target_critic_params, batch, cfg.alpha)
+    # 4. pi by AWR on the transported actions of the new psi (or, with reuse_transport, of the
+    #    psi before its update), held constant.
+    t = t_before if cfg.reuse_transport else transport_map(psi, s, batch["actions"])
+    t = jax.lax.stop_gradient(t)
     if cfg.clip_transport:
         t = jnp.clip(t, ACTION_LOW, ACTION_HIGH)
     q_params = critic.params if cfg.advantage_critic == "online" else agent.target_critic_params

@@ -1,0 +1,105 @@
+"""The paper's figures from run directories (PNG, matplotlib).
+
+* ``transport``: per-trajectory return against the mean transport distance ||a - T(s, a)|| of the
+  trained Q-DOT map on the dataset's trajectories (the paper's Figure 2);
+* ``alpha``:     mean final normalised score against alpha, with standard-error bars (Figure 3);
+* ``curves``:    normalised score over training steps, mean ± standard error across seeds.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from qdot.experiments.runs import find_runs, mean_stderr
+
+#: Rows of T(s, a) computed per call when mapping a whole dataset.
+TRANSPORT_BATCH = 8192
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def transport_points(run_dir, max_trajectories: int | None = None):
+    """(trajectory returns, mean ||a - T(s, a)|| per trajectory) of a Q-DOT run on its dataset."""
+    import qdot
+    from qdot.data import Preprocessing, load_dataset
+    from qdot.training.run import run_config_from_dict
+
+    run = qdot.load_run(run_dir)
+    rc = run_config_from_dict(run.config["run"])
+    ds = load_dataset(run.config["data"]["path"], rc.preprocessing, env_id=run.config["data"]["env_id"],
+                      check_env=False)
+    t = ds.transitions
+    dist = np.empty(len(t))
+    for i in range(0, len(t), TRANSPORT_BATCH):
+        sl = slice(i, i + TRANSPORT_BATCH)
+        moved = run.transport(t.observations[sl], t.actions[sl])
+        dist[sl] = np.linalg.norm(t.actions[sl] - moved, axis=-1)
+    bounds = t.trajectory_bounds()
+    if max_trajectories:
+        bounds = bounds[:max_trajectories]
+    returns = np.array([ds.raw_rewards[s:e].sum() for s, e in bounds])
+    mean_dist = np.array([dist[s:e].mean() for s, e in bounds])
+    return returns, mean_dist, run.config["data"]["id"]
+
+
+def plot_transport(run_dir, out) -> Path:
+    returns, dist, name = transport_points(run_dir)
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5, 4))
+    ax.scatter(dist, returns, s=6, alpha=0.5)
+    rho = np.corrcoef(dist, returns)[0, 1] if len(dist) > 2 else float("nan")
+    ax.set(xlabel="mean transport distance ||a - T(s, a)||", ylabel="trajectory return",
+           title=f"{name} (Pearson r = {rho:.2f}, {len(dist)} trajectories)")
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return Path(out)
+
+
+def plot_alpha(paths, out) -> Path:
+    groups = defaultdict(lambda: defaultdict(list))
+    for r in find_runs(paths):
+        if r.algo == "qdot" and r.final.get("normalized_score") is not None:
+            groups[r.dataset][float(r.config["agent"]["alpha"])].append(r.final["normalized_score"])
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5, 4))
+    for dataset, by_alpha in sorted(groups.items()):
+        alphas = sorted(by_alpha)
+        stats = [mean_stderr(by_alpha[a]) for a in alphas]
+        ax.errorbar(alphas, [m for m, _ in stats], yerr=[s for _, s in stats], marker="o", capsize=3, label=dataset)
+    ax.set(xscale="log", xlabel="alpha", ylabel="normalised score", title="Q-DOT: score against alpha")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return Path(out)
+
+
+def plot_curves(paths, out) -> Path:
+    groups = defaultdict(list)
+    for r in find_runs(paths):
+        if r.evaluations and r.evaluations[0].get("normalized_score") is not None:
+            groups[(r.dataset, r.algo)].append({e["step"]: e["normalized_score"] for e in r.evaluations})
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for (dataset, algo), curves in sorted(groups.items()):
+        steps = sorted(set.intersection(*[set(c) for c in curves]))
+        stats = np.array([mean_stderr([c[s] for c in curves]) for s in steps])
+        ax.plot(steps, stats[:, 0], label=f"{algo} {dataset} ({len(curves)} seeds)")
+        ax.fill_between(steps, stats[:, 0] - stats[:, 1], stats[:, 0] + stats[:, 1], alpha=0.2)
+    ax.set(xlabel="gradient steps", ylabel="normalised score", title="Training curves")
+    ax.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return Path(out)

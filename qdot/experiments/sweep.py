@@ -1,0 +1,174 @@
+"""Sweeps: a grid of algorithm x dataset x seed x hyperparameter, run locally or on Ray.
+
+Each grid point is one run directory ``<root>/<algo>/<dataset>/<hp>/s<seed>`` trained by the
+ordinary ``qdot train`` command in its own process. A finished point (``final.json``) is skipped,
+an unfinished one (``checkpoint.msgpack``) is resumed with ``--resume``, so a sweep can be
+stopped and restarted at any time.
+
+Layouts: ``per_core`` runs one single-threaded XLA process per core (each pinned with taskset);
+``all_cores`` runs one process at a time with XLA's own threading. ``auto`` picks the one that
+``benchmarks/results/throughput.json`` measured faster on a machine with this many CPUs, and
+``per_core`` when there is no such measurement (on 2 cores: 382 vs 300 updates/s for the official
+IQL, the issue's reference figures). ``--ray-address`` sends the same commands to a Ray cluster
+(one CPU per task).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import os
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Optional
+
+SINGLE_THREAD_XLA = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+BENCHMARK = Path(__file__).resolve().parents[2] / "benchmarks" / "results" / "throughput.json"
+
+
+@dataclasses.dataclass
+class SweepConfig:
+    """A grid of runs."""
+
+    algos: str = "qdot"
+    """Comma-separated algorithms."""
+    datasets: str = "hopper-random-v5"
+    """Comma-separated dataset ids or paths."""
+    seeds: str = "0,1,2"
+    """Comma-separated seeds."""
+    grid: tuple[str, ...] = ()
+    """Hyperparameter axes, each NAME=V1,V2 (e.g. alpha=1,5,20); every combination is run."""
+    root: str = "runs/sweep"
+    """Folder of the sweep's run directories."""
+    steps: int = 1_000_000
+    """Gradient steps of every run."""
+    layout: str = "auto"
+    """per_core, all_cores or auto (the faster in the committed benchmark)."""
+    workers: Optional[int] = None
+    """Parallel runs (default: cores for per_core, 1 for all_cores; Ray: cluster CPUs)."""
+    ray_address: Optional[str] = None
+    """Run on a Ray cluster at this address ('local' starts one on this machine)."""
+    train_args: tuple[str, ...] = ()
+    """Extra ``qdot train`` arguments for every run, e.g. --train-args --eval-episodes 5."""
+    dry_run: bool = False
+    """Print the commands without running them."""
+
+
+@dataclasses.dataclass
+class Job:
+    workdir: Path
+    argv: list[str]
+    status: str  # done | resume | new
+
+
+def _values(axis: str) -> tuple[str, list[str]]:
+    name, _, vals = axis.partition("=")
+    if not name or not vals:
+        raise ValueError(f"--grid {axis!r}: expected NAME=V1,V2")
+    return name.strip().replace("_", "-"), [v.strip() for v in vals.split(",")]
+
+
+def jobs(cfg: SweepConfig) -> list[Job]:
+    axes = [_values(a) for a in cfg.grid]
+    out = []
+    for algo, dataset, seed in itertools.product(cfg.algos.split(","), cfg.datasets.split(","), cfg.seeds.split(",")):
+        for combo in itertools.product(*[vals for _, vals in axes]) if axes else [()]:
+            hp = [(name, v) for (name, _), v in zip(axes, combo)]
+            tag = "_".join(f"{n}{v}" for n, v in hp) or "default"
+            workdir = Path(cfg.root) / algo / dataset.replace("/", "_") / tag / f"s{seed}"
+            if (workdir / "final.json").exists():
+                out.append(Job(workdir, [], "done"))
+            elif (workdir / "checkpoint.msgpack").exists():
+                out.append(Job(workdir, ["train", "--resume", str(workdir)], "resume"))
+            else:
+                argv = ["train", "--algo", algo, "--dataset", dataset, "--seed", seed, "--steps", str(cfg.steps),
+                        "--workdir", str(workdir), "--no-progress", *cfg.train_args]
+                for n, v in hp:
+                    argv += [f"--{n}", v]
+                out.append(Job(workdir, argv, "new"))
+    return out
+
+
+def pick_layout(requested: str, cpus: int, benchmark: Path = BENCHMARK) -> str:
+    if requested != "auto":
+        return requested
+    try:
+        res = json.loads(benchmark.read_text())
+    except (OSError, ValueError):
+        return "per_core"
+    if res.get("machine", {}).get("cpus") != cpus:
+        return "per_core"
+    rows = [r for r in res["rows"] if r["algo"] == "qdot-icnn" and r["shape"] == "hopper"]
+    per = [r["updates_per_s"] for r in rows if r["layout"].startswith("per_core")]
+    allc = [r["updates_per_s"] for r in rows if r["layout"] == "all_cores"]
+    if per and allc:
+        return "per_core" if per[0] >= allc[0] else "all_cores"
+    return "per_core"
+
+
+def command(job: Job, core: Optional[int], single_thread: bool) -> tuple[list[str], dict]:
+    env = dict(os.environ)
+    if single_thread:
+        env["XLA_FLAGS"] = SINGLE_THREAD_XLA
+    cmd = [sys.executable, "-m", "qdot.cli", *job.argv]
+    if core is not None:
+        cmd = ["taskset", "-c", str(core), *cmd]
+    return cmd, env
+
+
+def _run_local(todo: list[Job], layout: str, workers: Optional[int], log) -> list[int]:
+    cpus = os.cpu_count() or 1
+    n = workers or (cpus if layout == "per_core" else 1)
+    free = list(range(n))
+
+    def one(job: Job) -> int:
+        core = free.pop(0)
+        try:
+            cmd, env = command(job, core % cpus if layout == "per_core" else None, layout == "per_core")
+            job.workdir.mkdir(parents=True, exist_ok=True)
+            with open(job.workdir / "sweep.log", "a") as f:
+                rc = subprocess.run(cmd, env=env, stdout=f, stderr=subprocess.STDOUT).returncode
+            log(f"{'ok' if rc == 0 else f'FAILED ({rc})'}: {job.workdir}")
+            return rc
+        finally:
+            free.append(core)
+
+    with ThreadPoolExecutor(n) as pool:
+        return list(pool.map(one, todo))
+
+
+def _run_ray(todo: list[Job], address: str, log) -> list[int]:
+    import ray
+
+    ray.init(address=None if address == "local" else address, ignore_reinit_error=True,
+             include_dashboard=False, log_to_driver=False)
+
+    @ray.remote(num_cpus=1)
+    def run_job(cmd, env, workdir):
+        Path(workdir).mkdir(parents=True, exist_ok=True)
+        with open(Path(workdir) / "sweep.log", "a") as f:
+            return subprocess.run(cmd, env=env, stdout=f, stderr=subprocess.STDOUT).returncode
+
+    refs = [run_job.remote(*command(j, None, True), str(j.workdir)) for j in todo]
+    codes = ray.get(refs)
+    for j, rc in zip(todo, codes):
+        log(f"{'ok' if rc == 0 else f'FAILED ({rc})'}: {j.workdir}")
+    return codes
+
+
+def run_sweep(cfg: SweepConfig, log=print) -> dict:
+    all_jobs = jobs(cfg)
+    todo = [j for j in all_jobs if j.status != "done"]
+    layout = pick_layout(cfg.layout, os.cpu_count() or 1)
+    log(f"{len(all_jobs)} runs: {sum(j.status == 'done' for j in all_jobs)} done, "
+        f"{sum(j.status == 'resume' for j in all_jobs)} to resume, {sum(j.status == 'new' for j in all_jobs)} new; "
+        f"{'ray ' + cfg.ray_address if cfg.ray_address else 'layout ' + layout}")
+    if cfg.dry_run:
+        for j in todo:
+            log(" ".join(command(j, None, False)[0]))
+        return {"jobs": len(all_jobs), "ran": 0, "failed": 0}
+    codes = _run_ray(todo, cfg.ray_address, log) if cfg.ray_address else _run_local(todo, layout, cfg.workers, log)
+    return {"jobs": len(all_jobs), "ran": len(todo), "failed": sum(c != 0 for c in codes), "layout": layout}

@@ -1,0 +1,93 @@
+"""The paper's Table 1 layout from run directories: datasets as rows, algorithms as columns,
+mean ± standard error of the final normalised score over seeds, the best per row in bold, and
+totals per domain (sum of the per-dataset means)."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from qdot.experiments.runs import find_runs, mean_stderr
+
+#: Column order of the paper's table (only algorithms present in the runs are shown).
+ALGO_ORDER = ["bc", "pbc", "td3bc", "advw", "iql", "qdot"]
+ALGO_NAMES = {"bc": "BC", "pbc": "10%BC", "td3bc": "TD3+BC", "advw": "AdvW", "iql": "IQL", "qdot": "Q-DOT"}
+
+
+def collect(paths) -> dict:
+    runs = find_runs(paths)
+    cells = defaultdict(list)
+    domains, steps, seeds = {}, set(), defaultdict(set)
+    for r in runs:
+        if r.final.get("normalized_score") is None:
+            continue
+        cells[(r.dataset, r.algo)].append(r.final["normalized_score"])
+        domains[r.dataset] = r.domain
+        steps.add(r.final["steps"])
+        seeds[(r.dataset, r.algo)].add(r.seed)
+    algos = [a for a in ALGO_ORDER if any(k[1] == a for k in cells)] + sorted(
+        {k[1] for k in cells} - set(ALGO_ORDER))
+    datasets = sorted(domains, key=lambda d: (domains[d], d))
+    return {"cells": {k: mean_stderr(v) for k, v in cells.items()}, "n": {k: len(v) for k, v in cells.items()},
+            "algos": algos, "datasets": datasets, "domains": domains, "steps": sorted(steps),
+            "commits": sorted({r.final.get("commit", "?") for r in runs})}
+
+
+def _totals(t: dict) -> dict:
+    totals = {}
+    for dom in sorted(set(t["domains"].values())):
+        for a in t["algos"]:
+            vals = [t["cells"][(d, a)][0] for d in t["datasets"] if t["domains"][d] == dom and (d, a) in t["cells"]]
+            complete = len(vals) == sum(1 for d in t["datasets"] if t["domains"][d] == dom)
+            totals[(dom, a)] = float(np.sum(vals)) if vals and complete else None
+    return totals
+
+
+def render(t: dict, fmt: str = "markdown") -> str:
+    algos, rows = t["algos"], []
+    bold = (lambda s: f"**{s}**") if fmt == "markdown" else (lambda s: f"\\textbf{{{s}}}")
+    pm = " ± " if fmt == "markdown" else " $\\pm$ "
+    for d in t["datasets"]:
+        means = {a: t["cells"][(d, a)][0] for a in algos if (d, a) in t["cells"]}
+        best = max(means.values()) if means else None
+        row = [d]
+        for a in algos:
+            if (d, a) not in t["cells"]:
+                row.append("–")
+                continue
+            m, se = t["cells"][(d, a)]
+            s = f"{m:.1f}{pm}{se:.1f}"
+            row.append(bold(s) if m == best else s)
+        rows.append(row)
+    totals = _totals(t)
+    for dom in sorted(set(t["domains"].values())):
+        vals = {a: totals[(dom, a)] for a in algos if totals[(dom, a)] is not None}
+        best = max(vals.values()) if vals else None
+        rows.append([f"{dom} total"] + [("–" if a not in vals else
+                                          (bold(f"{vals[a]:.1f}") if vals[a] == best else f"{vals[a]:.1f}"))
+                                         for a in algos])
+    header = ["dataset"] + [ALGO_NAMES.get(a, a) for a in algos]
+    note = (f"Final normalised score, mean ± standard error over seeds; steps: {t['steps']}; "
+            f"commits: {', '.join(c[:10] for c in t['commits'])}.")
+    if fmt == "markdown":
+        lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        lines += ["| " + " | ".join(r) + " |" for r in rows]
+        return "\n".join(lines) + f"\n\n{note}\n"
+    body = [" & ".join(header) + " \\\\", "\\midrule"] + [" & ".join(r) + " \\\\" for r in rows]
+    return ("\\begin{tabular}{l" + "r" * len(algos) + "}\n\\toprule\n" + "\n".join(body).replace("%", "\\%")
+            + "\n\\bottomrule\n\\end{tabular}\n% " + note + "\n")
+
+
+def write_table(paths, out: str) -> tuple[Path, Path]:
+    t = collect(paths)
+    if not t["cells"]:
+        from qdot.data.transitions import DataError
+
+        raise DataError(f"{', '.join(map(str, paths))}: no finished runs (directories with final.json) found")
+    md, tex = Path(out).with_suffix(".md"), Path(out).with_suffix(".tex")
+    md.parent.mkdir(parents=True, exist_ok=True)
+    md.write_text(render(t, "markdown"))
+    tex.write_text(render(t, "latex"))
+    return md, tex
