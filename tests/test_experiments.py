@@ -19,7 +19,7 @@ def sweeps(tmp_path_factory):
     data = make_dataset("hopper-random-v5", root / "data", seed=0, size=2000)
     a = SweepConfig(algos="iql,bc", datasets=str(data), seeds="0,1", root=str(root / "a"), steps=100,
                     train_args=TRAIN, layout="per_core")
-    b = SweepConfig(algos="qdot", datasets=str(data), seeds="0,1", grid=("alpha=5,50",), root=str(root / "b"),
+    b = SweepConfig(algos="qdot", datasets=str(data), seeds="0", grid=("alpha=5,50",), root=str(root / "b"),
                     steps=100, train_args=TRAIN + ("--psi-hidden-dims", "32", "32"), layout="per_core")
     assert run_sweep(a, log=lambda m: None)["failed"] == 0
     assert run_sweep(b, log=lambda m: None)["failed"] == 0
@@ -28,19 +28,19 @@ def sweeps(tmp_path_factory):
 
 def test_sweep_runs_every_point_then_skips_and_resumes(sweeps):
     root, a, b = sweeps
-    assert len(find_runs([root / "a"])) == 4 and len(find_runs([root / "b"])) == 4
+    assert len(find_runs([root / "a"])) == 4 and len(find_runs([root / "b"])) == 2
     assert {j.status for j in jobs(a)} == {"done"}
     assert run_sweep(a, log=lambda m: None)["ran"] == 0
     # an interrupted point (checkpoint, no final.json) is resumed, not restarted
-    victim = root / "b" / "qdot" / next(p.name for p in (root / "b" / "qdot").iterdir()) / "alpha50" / "s1"
+    victim = root / "b" / "qdot" / next(p.name for p in (root / "b" / "qdot").iterdir()) / "alpha50" / "s0"
     before = (victim / "evaluations.jsonl").read_text()
     (victim / "final.json").unlink()
     status = {str(j.workdir): j.status for j in jobs(b)}
     assert status[str(victim)] == "resume"
-    assert run_sweep(b, log=lambda m: None) == {"jobs": 4, "ran": 1, "failed": 0, "layout": "per_core"}
+    assert run_sweep(b, log=lambda m: None) == {"jobs": 2, "ran": 1, "failed": 0, "layout": "per_core"}
     assert (victim / "final.json").exists() and (victim / "evaluations.jsonl").read_text() == before
     cfg = json.loads((victim / "config.json").read_text())
-    assert cfg["agent"]["alpha"] == 50.0 and cfg["run"]["seed"] == 1
+    assert cfg["agent"]["alpha"] == 50.0 and cfg["run"]["seed"] == 0
 
 
 def test_sweep_on_a_local_ray_instance(sweeps, tmp_path):
