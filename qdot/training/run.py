@@ -17,6 +17,7 @@ fixed, so a resumed run ends with exactly the parameters and scores of an uninte
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import platform
@@ -315,6 +316,14 @@ class Run:
     def algo(self):
         return agents.get(self.config["algo"])
 
+    @functools.cached_property
+    def _act(self):
+        return jax.jit(self.algo.act)
+
+    @functools.cached_property
+    def _transport(self):
+        return jax.jit(self.algo.transport_actions)
+
     @property
     def evaluations(self) -> list[dict]:
         return read_jsonl(self.workdir / "evaluations.jsonl")
@@ -327,7 +336,7 @@ class Run:
     def act(self, observations) -> np.ndarray:
         """Deterministic actions for a batch (or one) of observations."""
         obs = np.asarray(observations, dtype=np.float32)
-        out = np.asarray(jax.jit(self.algo.act)(self.agent, np.atleast_2d(obs)))
+        out = np.asarray(self._act(self.agent, np.atleast_2d(obs)))
         return out[0] if obs.ndim == 1 else out
 
     def transport(self, observations, actions) -> np.ndarray:
@@ -336,7 +345,7 @@ class Run:
             raise ValueError(f"{self.workdir}: a {self.config['algo']} run has no transport map")
         obs = np.atleast_2d(np.asarray(observations, dtype=np.float32))
         act = np.atleast_2d(np.asarray(actions, dtype=np.float32))
-        out = np.asarray(jax.jit(self.algo.transport_actions)(self.agent, obs, act))
+        out = np.asarray(self._transport(self.agent, obs, act))
         return out[0] if np.ndim(actions) == 1 else out
 
 
