@@ -185,7 +185,22 @@ def make_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[i
     if path.exists() and not force:
         return path
     kind = _kind(dataset_id)
-    arrays, behaviour = _collect(kind, spec.env_id, size, seed, Path(policy_root))
+    if kind == "medium-expert":  # medium followed by expert: reuse (or make) the two cached files
+        env_name = dataset_id.split("-")[0]
+        parts = [make_dataset(f"{env_name}-{k}-v5", data_dir, seed, size, force, policy_root)
+                 for k in ("medium", "expert")]
+        arrays = {}
+        for part in parts:
+            with h5py.File(part, "r") as f:
+                for key in ("observations", "actions", "next_observations", "rewards", "terminals", "timeouts",
+                            "infos/qpos", "infos/qvel"):
+                    arrays.setdefault(key, []).append(f[key][()])
+        arrays = {k: np.concatenate(v) for k, v in arrays.items()}
+        meta = policies.shipped(spec.env_id, Path(policy_root))
+        behaviour = {"behaviour_policy": "SAC medium then SAC expert (stochastic)",
+                     "behaviour_policy_step": meta["expert_step"]}
+    else:
+        arrays, behaviour = _collect(kind, spec.env_id, size, seed, Path(policy_root))
     attrs = {
         "env_id": spec.env_id, "dataset_id": dataset_id, "kind": kind,
         "gymnasium_version": gym.__version__, "mujoco_version": mujoco.__version__,
