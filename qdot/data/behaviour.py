@@ -144,6 +144,11 @@ def train_behaviour(cfg: BehaviourConfig, out_dir, log=print) -> Path:
         env.unwrapped.set_state(np.asarray(es["qpos"]), np.asarray(es["qvel"]))
         env._elapsed_steps = es["elapsed"]  # the TimeLimit wrapper's counter
         obs = np.asarray(es["obs"], np.float32)
+        # snapshots taken after the saved state are redone (identically) by the resumed run
+        if (out / "evals.jsonl").exists():
+            keep = [ln for ln in (out / "evals.jsonl").read_text().splitlines()
+                    if ln.strip() and json.loads(ln)["step"] <= step]
+            (out / "evals.jsonl").write_text("".join(ln + "\n" for ln in keep))
         log(f"resumed {cfg.env_id} at step {step}")
     dev_buffer = {k: jnp.asarray(v) for k, v in buffer.items()}
     insert = jax.jit(_insert, donate_argnums=0)

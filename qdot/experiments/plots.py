@@ -60,6 +60,7 @@ def plot_transport(run_dir, out) -> Path:
     rho = np.corrcoef(dist, returns)[0, 1] if len(dist) > 2 else float("nan")
     ax.set(xlabel="mean transport distance ||a - T(s, a)||", ylabel="trajectory return",
            title=f"{name} (Pearson r = {rho:.2f}, {len(dist)} trajectories)")
+    ax.title.set_fontsize(9)
     fig.tight_layout()
     fig.savefig(out, dpi=120)
     plt.close(fig)
