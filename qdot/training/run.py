@@ -102,10 +102,6 @@ def _truncate_jsonl(path: Path, max_step: int) -> None:
     os.replace(tmp, path)
 
 
-def _floats(metrics) -> dict:
-    return {k: float(v) for k, v in jax.device_get(metrics).items()}
-
-
 class _Progress:
     """A rich progress bar with steps/s, the ETA and the latest score (silent when disabled)."""
 
