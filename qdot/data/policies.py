@@ -4,8 +4,12 @@
 ``qdot/data/policies/<env_id>/``:
 
 * ``expert.msgpack``   the final SAC actor;
-* ``medium.msgpack``   the snapshot whose deterministic return (``evals.jsonl``) is closest to one
-                       third of the expert's;
+* ``medium.msgpack``   the snapshot whose deterministic return is closest to one third of the
+                       expert's. The 10-episode returns of ``evals.jsonl`` only shortlist the
+                       candidates (``MEDIUM_CANDIDATES`` closest); each candidate is then re-measured
+                       over ``REFERENCE_EPISODES`` episodes, because a 10-episode mean of a
+                       half-trained policy is too noisy to choose on (measured: Hopper's 280k
+                       snapshot scored 1146 on 10 episodes, its stochastic rollouts average 2270);
 * ``replay_actions.npz`` the actions of the training run up to the medium snapshot, from which
                        medium-replay is rebuilt by re-simulation (``behaviour.replay_actions``);
 * ``policies.json``    steps, measured returns (expert and random over 100 episodes), the training
@@ -32,6 +36,12 @@ POLICY_ROOT = Path(__file__).resolve().parent / "policies"
 REFERENCE_EPISODES = 100
 #: Seed offset of the reference-return episodes.
 REFERENCE_SEED_OFFSET = 20_000
+#: Snapshots (closest to the target on their 10-episode evaluation) re-measured to choose medium.
+MEDIUM_CANDIDATES = 8
+#: How the medium snapshot is matched to a third of the expert's deterministic return:
+#: "deterministic" (the issue's rule: the snapshot's own deterministic return) or "stochastic"
+#: (the return of the stochastic policy that actually generates the dataset).
+MEDIUM_CRITERIA = ("deterministic", "stochastic")
 
 
 def policy_dir(env_id: str, root: Path = POLICY_ROOT) -> Path:
@@ -75,8 +85,13 @@ def policy_returns(actor, params, env_id: str, episodes: int, seed: int, stochas
     return evaluation.evaluate(policy, env_id, episodes, seed)
 
 
-def ship(run_dir, env_id: str, root: Path = POLICY_ROOT, episodes: int = REFERENCE_EPISODES) -> dict:
-    """Choose expert and medium from a behaviour run and copy them (with replay actions) into ``root``."""
+def ship(run_dir, env_id: str, root: Path = POLICY_ROOT, episodes: int = REFERENCE_EPISODES,
+         candidates: int = MEDIUM_CANDIDATES, medium_criterion: str = "deterministic") -> dict:
+    """Choose expert and medium from a behaviour run and copy them (with replay actions) into ``root``.
+
+    ``episodes`` is the sample size of every measured return (expert, random and each medium
+    candidate, deterministic and stochastic); ``medium_criterion`` is one of ``MEDIUM_CRITERIA``.
+    """
     from qdot.data.generate import random_returns
 
     run_dir = Path(run_dir)
@@ -91,7 +106,17 @@ def ship(run_dir, env_id: str, root: Path = POLICY_ROOT, episodes: int = REFEREN
     expert_det = policy_returns(actor, expert, env_id, episodes, seed, stochastic=False)
     expert_sto = policy_returns(actor, expert, env_id, episodes, seed, stochastic=True)
     target = expert_det.mean() / 3.0
-    medium = min(evals[:-1] or evals, key=lambda e: abs(e["return_mean"] - target))
+    if medium_criterion not in MEDIUM_CRITERIA:
+        raise ValueError(f"medium_criterion must be one of {MEDIUM_CRITERIA}, got {medium_criterion!r}")
+    pool = sorted(evals[:-1] or evals, key=lambda e: abs(e["return_mean"] - target))[:candidates]
+    measured = []
+    for e in sorted(pool, key=lambda e: e["step"]):
+        params = serialization.from_bytes(expert, (run_dir / "policies" / f"step_{e['step']:07d}.msgpack").read_bytes())
+        det = policy_returns(actor, params, env_id, episodes, seed, stochastic=False).mean()
+        sto = policy_returns(actor, params, env_id, episodes, seed, stochastic=True).mean()
+        measured.append({"step": e["step"], "snapshot_return": e["return_mean"],
+                         "deterministic": float(det), "stochastic": float(sto)})
+    medium = min(measured, key=lambda m: abs(m[medium_criterion] - target))
     shutil.copyfile(run_dir / "policies" / f"step_{medium['step']:07d}.msgpack", out / "medium.msgpack")
     actions = np.load(run_dir / "actions.npy")[: medium["step"]]
     np.savez_compressed(out / "replay_actions.npz", actions=actions)
@@ -99,7 +124,11 @@ def ship(run_dir, env_id: str, root: Path = POLICY_ROOT, episodes: int = REFEREN
     meta = {
         "env_id": env_id, "algorithm": "SAC (qdot.agents.sac)", "training": cfg,
         "expert_step": final_step, "medium_step": medium["step"],
-        "medium_snapshot_return": medium["return_mean"],
+        "medium_snapshot_return": medium["snapshot_return"],
+        "medium_criterion": medium_criterion,
+        "medium_return_deterministic": medium["deterministic"],
+        "medium_return_stochastic": medium["stochastic"],
+        "medium_candidates": measured,
         "expert_return_deterministic": float(expert_det.mean()),
         "expert_return_stochastic": float(expert_sto.mean()),
         "random_return": float(rnd.mean()), "reference_episodes": episodes,
@@ -112,3 +141,20 @@ def ship(run_dir, env_id: str, root: Path = POLICY_ROOT, episodes: int = REFEREN
 def shipped(env_id: str, root: Path = POLICY_ROOT) -> dict | None:
     p = policy_dir(env_id, root) / "policies.json"
     return json.loads(p.read_text()) if p.exists() else None
+
+
+def main(argv=None) -> None:
+    """``python -m qdot.data.policies RUN_DIR ENV_ID [--criterion stochastic]``: ship a behaviour run."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m qdot.data.policies", description=main.__doc__)
+    ap.add_argument("run_dir")
+    ap.add_argument("env_id")
+    ap.add_argument("--criterion", choices=MEDIUM_CRITERIA, default="deterministic")
+    ap.add_argument("--candidates", type=int, default=MEDIUM_CANDIDATES)
+    a = ap.parse_args(argv)
+    print(json.dumps(ship(a.run_dir, a.env_id, candidates=a.candidates, medium_criterion=a.criterion), indent=2))
+
+
+if __name__ == "__main__":
+    main()

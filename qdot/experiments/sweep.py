@@ -49,6 +49,9 @@ class SweepConfig:
     """per_core, all_cores or auto (the faster in the committed benchmark)."""
     workers: Optional[int] = None
     """Parallel runs (default: cores for per_core, 1 for all_cores; Ray: cluster CPUs)."""
+    cores: Optional[str] = None
+    """per_core only: comma-separated CPU ids to pin the runs to (default: all of them), e.g. 1 to
+    leave core 0 to another long job."""
     ray_address: Optional[str] = None
     """Run on a Ray cluster at this address ('local' starts one on this machine)."""
     train_args: tuple[str, ...] = ()
@@ -119,22 +122,22 @@ def command(job: Job, core: Optional[int], single_thread: bool) -> tuple[list[st
     return cmd, env
 
 
-def _run_local(todo: list[Job], layout: str, workers: Optional[int], log) -> list[int]:
-    cpus = os.cpu_count() or 1
-    n = workers or (cpus if layout == "per_core" else 1)
+def _run_local(todo: list[Job], layout: str, workers: Optional[int], log, cores: Optional[str] = None) -> list[int]:
+    ids = [int(c) for c in cores.split(",")] if cores else list(range(os.cpu_count() or 1))
+    n = workers or (len(ids) if layout == "per_core" else 1)
     free = list(range(n))
 
     def one(job: Job) -> int:
-        core = free.pop(0)
+        slot = free.pop(0)
         try:
-            cmd, env = command(job, core % cpus if layout == "per_core" else None, layout == "per_core")
+            cmd, env = command(job, ids[slot % len(ids)] if layout == "per_core" else None, layout == "per_core")
             job.workdir.mkdir(parents=True, exist_ok=True)
             with open(job.workdir / "sweep.log", "a") as f:
                 rc = subprocess.run(cmd, env=env, stdout=f, stderr=subprocess.STDOUT).returncode
             log(f"{'ok' if rc == 0 else f'FAILED ({rc})'}: {job.workdir}")
             return rc
         finally:
-            free.append(core)
+            free.append(slot)
 
     with ThreadPoolExecutor(n) as pool:
         return list(pool.map(one, todo))
@@ -170,5 +173,5 @@ def run_sweep(cfg: SweepConfig, log=print) -> dict:
         for j in todo:
             log(" ".join(command(j, None, False)[0]))
         return {"jobs": len(all_jobs), "ran": 0, "failed": 0}
-    codes = _run_ray(todo, cfg.ray_address, log) if cfg.ray_address else _run_local(todo, layout, cfg.workers, log)
+    codes = _run_ray(todo, cfg.ray_address, log) if cfg.ray_address else _run_local(todo, layout, cfg.workers, log, cfg.cores)
     return {"jobs": len(all_jobs), "ran": len(todo), "failed": sum(c != 0 for c in codes), "layout": layout}

@@ -217,7 +217,7 @@ def train_seeds(run: RunConfig, seeds: list[int], agent_config=None, resume: boo
     agents_, keys = group.pack([st["agent"] for st in states], [st["key"] for st in states])
     label = f"{run.algo} {run.dataset} s{','.join(str(r.seed) for r in runs)}"
     progress = _Progress(run.progress, run.steps, step, label)
-    last_score, train_time, trained = None, 0.0, 0
+    last_score, train_time, trained, eval_time = None, 0.0, 0, 0.0
     try:
         while step < run.steps:
             n = min(run.steps_per_call, run.steps - step)
@@ -230,7 +230,9 @@ def train_seeds(run: RunConfig, seeds: list[int], agent_config=None, resume: boo
             for w, m in zip(workdirs, per_seed):
                 _append(w / "metrics.jsonl", {"step": step, **m, "updates_per_s": n / dt})
             if step % run.eval_interval == 0 or step == run.steps:
+                t0 = time.perf_counter()
                 last_score = _evaluate_and_checkpoint(group, agents_, keys, runs, workdirs, dataset, step)
+                eval_time += time.perf_counter() - t0
             progress.update(step, n / dt, last_score)
     finally:
         progress.close()
@@ -243,6 +245,10 @@ def train_seeds(run: RunConfig, seeds: list[int], agent_config=None, resume: boo
             "steps": step, "normalized_score": last_eval["normalized_score"], "return": last_eval["return"],
             "eval_episodes": r.eval_episodes, "seeds_in_program": len(runs), "seed_layout": seed_layout,
             "updates_per_s_this_session": (trained / train_time) if train_time else None,
+            # wall time of this session's training calls (compilation included) and of its
+            # evaluations + checkpoints, for the share of time evaluation costs (issue 5)
+            "train_s_this_session": train_time, "eval_s_this_session": eval_time,
+            "eval_fraction_this_session": (eval_time / (train_time + eval_time)) if train_time + eval_time else None,
             **provenance(command),
         }
         (w / "final.json").write_text(json.dumps(final, indent=2))
