@@ -4,6 +4,7 @@ files alone (buffer rebuilt by re-simulating the recorded actions)."""
 import shutil
 
 import numpy as np
+import pytest
 
 from qdot.data.behaviour import BehaviourConfig, replay_actions, train_behaviour
 
@@ -43,6 +44,14 @@ def test_ship_policies_and_make_every_kind(tmp_path):
     root = tmp_path / "policies"
     meta = policies.ship(run, "Hopper-v5", root=root, episodes=3)
     assert meta["expert_step"] == 600 and meta["medium_step"] in (200, 400)
+    # medium is chosen on the re-measured returns of the candidates, not on the snapshot evaluations
+    cands = {c["step"]: c for c in meta["medium_candidates"]}
+    assert set(cands) == {200, 400}
+    target = meta["expert_return_deterministic"] / 3
+    assert meta["medium_step"] == min(cands, key=lambda s: abs(cands[s]["deterministic"] - target))
+    assert meta["medium_return_deterministic"] == cands[meta["medium_step"]]["deterministic"]
+    with pytest.raises(ValueError, match="medium_criterion"):
+        policies.ship(run, "Hopper-v5", root=tmp_path / "other", episodes=1, medium_criterion="best")
     assert (root / "Hopper-v5" / "expert.msgpack").exists()
     data = tmp_path / "data"
     sizes = {}

@@ -94,6 +94,8 @@ def ship(run_dir, env_id: str, root: Path = POLICY_ROOT, episodes: int = REFEREN
     """
     from qdot.data.generate import random_returns
 
+    if medium_criterion not in MEDIUM_CRITERIA:
+        raise ValueError(f"medium_criterion must be one of {MEDIUM_CRITERIA}, got {medium_criterion!r}")
     run_dir = Path(run_dir)
     evals = [json.loads(x) for x in (run_dir / "evals.jsonl").read_text().splitlines() if x.strip()]
     cfg = json.loads((run_dir / "config.json").read_text())
@@ -106,8 +108,6 @@ def ship(run_dir, env_id: str, root: Path = POLICY_ROOT, episodes: int = REFEREN
     expert_det = policy_returns(actor, expert, env_id, episodes, seed, stochastic=False)
     expert_sto = policy_returns(actor, expert, env_id, episodes, seed, stochastic=True)
     target = expert_det.mean() / 3.0
-    if medium_criterion not in MEDIUM_CRITERIA:
-        raise ValueError(f"medium_criterion must be one of {MEDIUM_CRITERIA}, got {medium_criterion!r}")
     pool = sorted(evals[:-1] or evals, key=lambda e: abs(e["return_mean"] - target))[:candidates]
     measured = []
     for e in sorted(pool, key=lambda e: e["step"]):
