@@ -6,7 +6,7 @@
     qdot data make ID [--size N] [--seed S] [--data-dir D]
     qdot data info ID_OR_PATH
     qdot data list
-    qdot sweep --algos qdot,iql --datasets ID,... --seeds 0,1,2 --grid alpha=1,5,20 --steps N [--ray-address A]
+    qdot sweep --algos qdot,iql --datasets ID,... --seeds 0,1,2 --grid alpha=1,5,20 --steps N [--ray-address A] [-- TRAIN ARGS]
     qdot table RUNS... [--out results/table]
     qdot plot {transport RUN | alpha SWEEP | curves RUNS...} [--out FILE.png]
 
@@ -169,7 +169,14 @@ def cmd_data(argv: list[str]) -> None:
 def cmd_sweep(argv: list[str]) -> None:
     from qdot.experiments.sweep import SweepConfig, run_sweep
 
+    # everything after a bare `--` is passed to every `qdot train` (tyro cannot take values that
+    # start with a dash): qdot sweep ... -- --eval-interval 1000
+    extra: list[str] = []
+    if "--" in argv:
+        i = argv.index("--")
+        argv, extra = argv[:i], argv[i + 1:]
     cfg = tyro.cli(SweepConfig, args=argv, prog="qdot sweep")
+    cfg.train_args = tuple(cfg.train_args) + tuple(extra)
     try:
         out = run_sweep(cfg)
     except ValueError as err:

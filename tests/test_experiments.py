@@ -95,3 +95,19 @@ def test_figures_are_written(sweeps, tmp_path):
     for path in (plots.plot_transport(qrun, tmp_path / "t.png"), plots.plot_alpha([root / "b"], tmp_path / "a.png"),
                  plots.plot_curves([root / "a"], tmp_path / "c.png")):
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5000
+
+
+def test_sweep_cli_passes_train_args_after_double_dash_and_pins_cores(tmp_path, capsys, monkeypatch):
+    from qdot import cli
+    from qdot.experiments import sweep
+
+    cli.main(["sweep", "--algos", "bc", "--datasets", "hopper-random-v5", "--seeds", "3", "--steps", "10",
+              "--root", str(tmp_path), "--dry-run", "--", "--eval-interval", "7"])
+    out = capsys.readouterr().out
+    assert "--seed 3 --steps 10" in out and out.rstrip().splitlines()[-2].endswith("--eval-interval 7")
+    # --cores: the per_core pool pins every run to the listed CPU ids only
+    seen = []
+    monkeypatch.setattr(sweep.subprocess, "run", lambda cmd, **kw: seen.append(cmd) or type("R", (), {"returncode": 0})())
+    todo = jobs(SweepConfig(algos="bc,iql", datasets="x", seeds="0,1", root=str(tmp_path / "c")))
+    assert sweep._run_local(todo, "per_core", None, lambda m: None, cores="1") == [0] * 4
+    assert all(c[:3] == ["taskset", "-c", "1"] for c in seen) and len(seen) == 4

@@ -55,7 +55,8 @@ class SweepConfig:
     ray_address: Optional[str] = None
     """Run on a Ray cluster at this address ('local' starts one on this machine)."""
     train_args: tuple[str, ...] = ()
-    """Extra ``qdot train`` arguments for every run, e.g. --train-args --eval-episodes 5."""
+    """Extra ``qdot train`` arguments for every run; on the command line, everything after a bare
+    ``--``: ``qdot sweep ... -- --eval-episodes 5``."""
     dry_run: bool = False
     """Print the commands without running them."""
 
