@@ -8,7 +8,7 @@
     qdot data list
     qdot sweep --algos qdot,iql --datasets ID,... --seeds 0,1,2 --grid alpha=1,5,20 --steps N [--ray-address A] [-- TRAIN ARGS]
     qdot table RUNS... [--out results/table]
-    qdot plot {transport RUN | alpha SWEEP | curves RUNS...} [--out FILE.png]
+    qdot plot {transport RUNS... | alpha SWEEP | curves RUNS...} [--out FILE.png]
 
 Bad input (a missing or malformed dataset, a wrong run directory) prints one ``qdot: error:`` line
 naming the file, the key and what was expected, and exits with status 2, without a traceback.
@@ -206,7 +206,7 @@ def cmd_table(argv: list[str]) -> None:
 @dataclasses.dataclass
 class PlotArgs:
     kind: tyro.conf.Positional[str]
-    """transport (one Q-DOT run), alpha (a sweep folder) or curves (runs)."""
+    """transport (Q-DOT runs, one panel each), alpha (a sweep folder) or curves (runs, one panel per dataset)."""
     runs: tyro.conf.Positional[tuple[str, ...]]
     """Run directories or folders holding them."""
     out: Optional[str] = None
@@ -222,9 +222,7 @@ def cmd_plot(argv: list[str]) -> None:
 
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     if a.kind == "transport":
-        if len(a.runs) != 1:
-            raise DataError("qdot plot transport: expected exactly one Q-DOT run directory")
-        path = plots.plot_transport(a.runs[0], out)
+        path = plots.plot_transport(a.runs, out)
     elif a.kind == "alpha":
         path = plots.plot_alpha(a.runs, out)
     elif a.kind == "curves":

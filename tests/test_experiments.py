@@ -93,7 +93,8 @@ def test_figures_are_written(sweeps, tmp_path):
     returns, dist, _ = plots.transport_points(qrun)
     assert len(returns) == len(dist) > 10 and np.all(dist >= 0)
     for path in (plots.plot_transport(qrun, tmp_path / "t.png"), plots.plot_alpha([root / "b"], tmp_path / "a.png"),
-                 plots.plot_curves([root / "a"], tmp_path / "c.png")):
+                 plots.plot_curves([root / "a"], tmp_path / "c.png"),
+                 plots.plot_transport([r.path for r in find_runs([root / "b"])], tmp_path / "t2.png")):
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5000
 
 

@@ -52,15 +52,27 @@ def transport_points(run_dir, max_trajectories: int | None = None):
     return returns, mean_dist, run.config["data"]["id"]
 
 
-def plot_transport(run_dir, out) -> Path:
-    returns, dist, name = transport_points(run_dir)
+def _grid(plt, n: int, width: float, height: float):
+    cols = min(n, 3)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows), squeeze=False)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    return fig, list(axes.flat[:n])
+
+
+def plot_transport(run_dirs, out) -> Path:
+    """One panel per Q-DOT run (the paper's Figure 2 has one per task)."""
+    run_dirs = [run_dirs] if isinstance(run_dirs, (str, Path)) else list(run_dirs)
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(5, 4))
-    ax.scatter(dist, returns, s=6, alpha=0.5)
-    rho = np.corrcoef(dist, returns)[0, 1] if len(dist) > 2 else float("nan")
-    ax.set(xlabel="mean transport distance ||a - T(s, a)||", ylabel="trajectory return",
-           title=f"{name} (Pearson r = {rho:.2f}, {len(dist)} trajectories)")
-    ax.title.set_fontsize(9)
+    fig, axes = _grid(plt, len(run_dirs), 5, 4)
+    for ax, run_dir in zip(axes, run_dirs):
+        returns, dist, name = transport_points(run_dir)
+        ax.scatter(dist, returns, s=6, alpha=0.5)
+        rho = np.corrcoef(dist, returns)[0, 1] if len(dist) > 2 else float("nan")
+        ax.set(xlabel="mean transport distance ||a - T(s, a)||", ylabel="trajectory return",
+               title=f"{name} (Pearson r = {rho:.2f}, {len(dist)} trajectories)")
+        ax.title.set_fontsize(9)
     fig.tight_layout()
     fig.savefig(out, dpi=120)
     plt.close(fig)
@@ -87,19 +99,22 @@ def plot_alpha(paths, out) -> Path:
 
 
 def plot_curves(paths, out) -> Path:
-    groups = defaultdict(list)
+    """One panel per dataset, one line per algorithm (mean ± standard error over seeds)."""
+    groups = defaultdict(lambda: defaultdict(list))
     for r in find_runs(paths):
         if r.evaluations and r.evaluations[0].get("normalized_score") is not None:
-            groups[(r.dataset, r.algo)].append({e["step"]: e["normalized_score"] for e in r.evaluations})
+            groups[r.dataset][r.algo].append({e["step"]: e["normalized_score"] for e in r.evaluations})
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for (dataset, algo), curves in sorted(groups.items()):
-        steps = sorted(set.intersection(*[set(c) for c in curves]))
-        stats = np.array([mean_stderr([c[s] for c in curves]) for s in steps])
-        ax.plot(steps, stats[:, 0], label=f"{algo} {dataset} ({len(curves)} seeds)")
-        ax.fill_between(steps, stats[:, 0] - stats[:, 1], stats[:, 0] + stats[:, 1], alpha=0.2)
-    ax.set(xlabel="gradient steps", ylabel="normalised score", title="Training curves")
-    ax.legend(fontsize=6)
+    fig, axes = _grid(plt, max(len(groups), 1), 4.5, 3.4)
+    for ax, (dataset, by_algo) in zip(axes, sorted(groups.items())):
+        for algo, curves in sorted(by_algo.items()):
+            steps = sorted(set.intersection(*[set(c) for c in curves]))
+            stats = np.array([mean_stderr([c[s] for c in curves]) for s in steps])
+            ax.plot(steps, stats[:, 0], label=f"{algo} ({len(curves)} seeds)")
+            ax.fill_between(steps, stats[:, 0] - stats[:, 1], stats[:, 0] + stats[:, 1], alpha=0.2)
+        ax.set(xlabel="gradient steps", ylabel="normalised score", title=dataset)
+        ax.title.set_fontsize(9)
+        ax.legend(fontsize=6)
     fig.tight_layout()
     fig.savefig(out, dpi=120)
     plt.close(fig)
