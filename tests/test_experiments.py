@@ -112,3 +112,9 @@ def test_sweep_cli_passes_train_args_after_double_dash_and_pins_cores(tmp_path, 
     todo = jobs(SweepConfig(algos="bc,iql", datasets="x", seeds="0,1", root=str(tmp_path / "c")))
     assert sweep._run_local(todo, "per_core", None, lambda m: None, cores="1") == [0] * 4
     assert all(c[:3] == ["taskset", "-c", "1"] for c in seen) and len(seen) == 4
+
+
+def test_table_rows_follow_the_papers_order():
+    ds = ["walker2d-medium-expert-v5", "hopper-medium-replay-v5", "hopper-medium-v5", "halfcheetah-medium-v5"]
+    assert sorted(ds, key=lambda d: table._row_key(d, "locomotion")) == [
+        "halfcheetah-medium-v5", "hopper-medium-v5", "hopper-medium-replay-v5", "walker2d-medium-expert-v5"]

@@ -16,6 +16,18 @@ ALGO_ORDER = ["bc", "pbc", "td3bc", "advw", "iql", "qdot"]
 ALGO_NAMES = {"bc": "BC", "pbc": "10%BC", "td3bc": "TD3+BC", "advw": "AdvW", "iql": "IQL", "qdot": "Q-DOT"}
 
 
+#: Row order inside a domain, as in the paper's Table 1: by dataset kind, then by task.
+KIND_ORDER = ["random", "medium", "medium-replay", "medium-expert", "expert", "full-replay"]
+
+
+def _row_key(dataset: str, domain: str) -> tuple:
+    name = dataset.rsplit("/", 1)[-1]
+    stem = name.rsplit("-v", 1)[0] if "-v" in name else name
+    task, _, kind = stem.partition("-")
+    rank = KIND_ORDER.index(kind) if kind in KIND_ORDER else len(KIND_ORDER)
+    return (domain, rank, kind, task, dataset)
+
+
 def collect(paths) -> dict:
     runs = find_runs(paths)
     cells = defaultdict(list)
@@ -29,7 +41,7 @@ def collect(paths) -> dict:
         seeds[(r.dataset, r.algo)].add(r.seed)
     algos = [a for a in ALGO_ORDER if any(k[1] == a for k in cells)] + sorted(
         {k[1] for k in cells} - set(ALGO_ORDER))
-    datasets = sorted(domains, key=lambda d: (domains[d], d))
+    datasets = sorted(domains, key=lambda d: _row_key(d, domains[d]))
     return {"cells": {k: mean_stderr(v) for k, v in cells.items()}, "n": {k: len(v) for k, v in cells.items()},
             "algos": algos, "datasets": datasets, "domains": domains, "steps": sorted(steps),
             "commits": sorted({r.final.get("commit", "?") for r in runs})}
@@ -69,7 +81,9 @@ def render(t: dict, fmt: str = "markdown") -> str:
                                           (bold(f"{vals[a]:.1f}") if vals[a] == best else f"{vals[a]:.1f}"))
                                          for a in algos])
     header = ["dataset"] + [ALGO_NAMES.get(a, a) for a in algos]
-    note = (f"Final normalised score, mean ± standard error over seeds; steps: {t['steps']}; "
+    n = sorted(set(t["n"].values()))
+    seeds = str(n[0]) if len(n) == 1 else f"{n[0]}-{n[-1]}"
+    note = (f"Final normalised score, mean ± standard error over {seeds} seeds per cell; steps: {t['steps']}; "
             f"commits: {', '.join(c[:10] for c in t['commits'])}.")
     if fmt == "markdown":
         lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
