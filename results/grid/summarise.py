@@ -51,7 +51,22 @@ def main() -> None:
                                "trajectories": len(ret),
                                "mean_dist_low_return_quartile": float(dist[ret <= lo].mean()),
                                "mean_dist_high_return_quartile": float(dist[ret >= hi].mean())}
-    json.dump({"steps": t["steps"], "commits": t["commits"], "cells": cells, "totals": totals,
+    # evaluation cost (issue 5): seconds per evaluation (10 episodes, batched) against the training
+    # time of the default interval (5000 steps) at each run's steady training speed (median
+    # updates/s of its logged chunks after the first, which holds the compilation)
+    from qdot.experiments.runs import find_runs
+
+    eval_cost = {}
+    for r in find_runs([ROOT]):
+        f, n_evals = r.final, len(r.evaluations)
+        if not f.get("train_s_this_session") or not n_evals:
+            continue
+        per_eval = f["eval_s_this_session"] / n_evals
+        speeds = [json.loads(x)["updates_per_s"] for x in (r.path / "metrics.jsonl").read_text().splitlines()[1:]]
+        train_5000 = 5000 / float(np.median(speeds))
+        eval_cost.setdefault(r.algo, []).append(per_eval / (per_eval + train_5000))
+    eval_share = {a: {"mean": float(np.mean(v)), "max": float(np.max(v)), "runs": len(v)} for a, v in eval_cost.items()}
+    json.dump({"steps": t["steps"], "eval_share_at_default_interval": eval_share, "commits": t["commits"], "cells": cells, "totals": totals,
                "qdot_minus_iql": gain, "advw_on_medium_expert": advw_me, "transport": transport},
               sys.stdout, indent=2)
 
