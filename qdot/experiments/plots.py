@@ -52,6 +52,13 @@ def transport_points(run_dir, max_trajectories: int | None = None):
     return returns, mean_dist, run.config["data"]["id"]
 
 
+def _save(plt, fig, out) -> Path:
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return Path(out)
+
+
 def _grid(plt, n: int, width: float, height: float):
     cols = min(n, 3)
     rows = -(-n // cols)
@@ -73,10 +80,7 @@ def plot_transport(run_dirs, out) -> Path:
         ax.set(xlabel="mean transport distance ||a - T(s, a)||", ylabel="trajectory return",
                title=f"{name} (Pearson r = {rho:.2f}, {len(dist)} trajectories)")
         ax.title.set_fontsize(9)
-    fig.tight_layout()
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return Path(out)
+    return _save(plt, fig, out)
 
 
 def plot_alpha(paths, out) -> Path:
@@ -92,10 +96,7 @@ def plot_alpha(paths, out) -> Path:
         ax.errorbar(alphas, [m for m, _ in stats], yerr=[s for _, s in stats], marker="o", capsize=3, label=dataset)
     ax.set(xscale="log", xlabel="alpha", ylabel="normalised score", title="Q-DOT: score against alpha")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return Path(out)
+    return _save(plt, fig, out)
 
 
 def plot_curves(paths, out) -> Path:
@@ -115,7 +116,4 @@ def plot_curves(paths, out) -> Path:
         ax.set(xlabel="gradient steps", ylabel="normalised score", title=dataset)
         ax.title.set_fontsize(9)
         ax.legend(fontsize=6)
-    fig.tight_layout()
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return Path(out)
+    return _save(plt, fig, out)

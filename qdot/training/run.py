@@ -248,7 +248,6 @@ def train_seeds(run: RunConfig, seeds: list[int], agent_config=None, resume: boo
             # wall time of this session's training calls (compilation included) and of its
             # evaluations + checkpoints, for the share of time evaluation costs (issue 5)
             "train_s_this_session": train_time, "eval_s_this_session": eval_time,
-            "eval_fraction_this_session": (eval_time / (train_time + eval_time)) if train_time + eval_time else None,
             **provenance(command),
         }
         (w / "final.json").write_text(json.dumps(final, indent=2))

@@ -5,13 +5,12 @@
 set -u
 cd "$(dirname "$0")/../.."
 CORE=$1; shift
-STEPS=${STEPS:-5000}
+items=()
 for seed in 0 1 2; do
   for env in "$@"; do
     for kind in medium medium-replay medium-expert; do
-      .venv/bin/python -m qdot.cli sweep --algos bc,pbc,td3bc,iql,advw,qdot --datasets $env-$kind-v5 \
-        --seeds $seed --steps $STEPS --root results/grid/runs --layout per_core --cores $CORE \
-        -- --eval-interval 1000
+      items+=("$env-$kind-v5:$seed")
     done
   done
 done
+exec results/grid/run_list.sh "$CORE" "${items[@]}"

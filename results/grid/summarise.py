@@ -13,15 +13,12 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import spearmanr
 
 from qdot.experiments import plots, table
+from qdot.experiments.runs import find_runs
 
 ROOT = Path(__file__).resolve().parent / "runs"
-
-
-def _spearman(x, y) -> float:
-    rx, ry = np.argsort(np.argsort(x)), np.argsort(np.argsort(y))
-    return float(np.corrcoef(rx, ry)[0, 1])
 
 
 def main() -> None:
@@ -47,15 +44,13 @@ def main() -> None:
         if (run / "checkpoint.msgpack").exists():
             ret, dist, name = plots.transport_points(run)
             lo, hi = np.quantile(ret, [0.25, 0.75])
-            transport[name] = {"pearson": float(np.corrcoef(dist, ret)[0, 1]), "spearman": _spearman(dist, ret),
+            transport[name] = {"pearson": float(np.corrcoef(dist, ret)[0, 1]), "spearman": float(spearmanr(dist, ret).statistic),
                                "trajectories": len(ret),
                                "mean_dist_low_return_quartile": float(dist[ret <= lo].mean()),
                                "mean_dist_high_return_quartile": float(dist[ret >= hi].mean())}
     # evaluation cost (issue 5): seconds per evaluation (10 episodes, batched) against the training
     # time of the default interval (5000 steps) at each run's steady training speed (median
     # updates/s of its logged chunks after the first, which holds the compilation)
-    from qdot.experiments.runs import find_runs
-
     eval_cost = {}
     for r in find_runs([ROOT]):
         f, n_evals = r.final, len(r.evaluations)
