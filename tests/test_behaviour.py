@@ -77,3 +77,33 @@ def test_ship_policies_and_make_every_kind(tmp_path):
                   steps_per_call=100, workdir=str(tmp_path / "run"), progress=False),
         config_from_dict("qdot", {"hidden_dims": [32, 32], "psi_hidden_dims": [32, 32]}))
     assert final["steps"] == 100 and final["normalized_score"] is not None
+
+
+def test_resume_restores_the_full_physics_state():
+    """A mid-episode resume continues exactly as an uninterrupted episode; qpos/qvel alone would not
+    (MuJoCo's solver warm start is part of the state), which shows this check can fail."""
+    import gymnasium as gym
+
+    from qdot.data.behaviour import _integration_state, _set_integration_state
+
+    actions = np.random.default_rng(0).uniform(-1, 1, (300, 6))
+
+    def rollout(resume_at=None, full=True):
+        env = gym.make("Walker2d-v5", terminate_when_unhealthy=False)
+        env.reset(seed=0)
+        out = []
+        for t, a in enumerate(actions):
+            if t == resume_at:
+                u = env.unwrapped
+                qpos, qvel, state = u.data.qpos.copy(), u.data.qvel.copy(), _integration_state(u)
+                env = gym.make("Walker2d-v5", terminate_when_unhealthy=False)
+                env.reset(seed=0)
+                env.unwrapped.set_state(qpos, qvel)
+                if full:
+                    _set_integration_state(env.unwrapped, state)
+            out.append(env.step(a)[0])
+        return np.array(out)
+
+    uninterrupted = rollout()
+    np.testing.assert_array_equal(rollout(resume_at=200), uninterrupted)
+    assert np.abs(rollout(resume_at=200, full=False) - uninterrupted).max() > 0

@@ -93,6 +93,26 @@ def replay_actions(env_id: str, actions: np.ndarray, seed: int) -> dict[str, np.
     return out
 
 
+def _integration_state(u) -> list[float]:
+    """MuJoCo's full integration state (mjSTATE_INTEGRATION: time, qpos, qvel, act, the solver's
+    warm start qacc_warmstart, ...). qpos and qvel alone are not enough for an exact resume: the
+    constraint solver starts from qacc_warmstart, and without it the resumed trajectory differs
+    (by ~5e-12 after one step on Walker2d-v5, then chaotically more)."""
+    import mujoco
+
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    state = np.empty(mujoco.mj_stateSize(u.model, spec))
+    mujoco.mj_getState(u.model, u.data, state, spec)
+    return state.tolist()
+
+
+def _set_integration_state(u, state: list[float]) -> None:
+    import mujoco
+
+    mujoco.mj_setState(u.model, u.data, np.asarray(state, np.float64), mujoco.mjtState.mjSTATE_INTEGRATION)
+    mujoco.mj_forward(u.model, u.data)
+
+
 def _save_state(out: Path, state: dict, buffer_np: dict, env_state: dict) -> None:
     tmp = out / "state.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
@@ -142,6 +162,8 @@ def train_behaviour(cfg: BehaviourConfig, out_dir, log=print) -> Path:
         np_rng.bit_generator.state = es["np_rng"]
         env.reset(seed=cfg.seed + episode)
         env.unwrapped.set_state(np.asarray(es["qpos"]), np.asarray(es["qvel"]))
+        if "mj_state" in es:  # states saved before this key resumed from qpos/qvel only (inexact)
+            _set_integration_state(env.unwrapped, es["mj_state"])
         env._elapsed_steps = es["elapsed"]  # the TimeLimit wrapper's counter
         obs = np.asarray(es["obs"], np.float32)
         # snapshots taken after the saved state are redone (identically) by the resumed run
@@ -191,6 +213,7 @@ def train_behaviour(cfg: BehaviourConfig, out_dir, log=print) -> Path:
             u = env.unwrapped
             env_state = {"step": step, "episode": episode, "np_rng": np_rng.bit_generator.state,
                          "qpos": u.data.qpos.tolist(), "qvel": u.data.qvel.tolist(),
+                         "mj_state": _integration_state(u),
                          "elapsed": int(env._elapsed_steps), "obs": np.asarray(obs).tolist()}
             _save_state(out, {"agent": agent, "key": key}, {k: v[:step] for k, v in buffer.items()}, env_state)
             np.save(out / "actions.tmp.npy", buffer["actions"][:step])
