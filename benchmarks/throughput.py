@@ -38,8 +38,17 @@ from qdot.training import loop
 
 ALGOS = {"iql": ("iql", {}), "qdot-icnn": ("qdot", {"psi": "icnn"}), "qdot-picnn": ("qdot", {"psi": "picnn"}),
          "qdot-icnn-reuse": ("qdot", {"psi": "icnn", "reuse_transport": True}),
-         "advw": ("advw", {}), "td3bc": ("td3bc", {})}
+         # both speed options: with one T per step and the target critic in the advantage, Q_hat(s, T)
+         # of the psi step is also the advantage's Q, and XLA computes it once (0.900 GFLOP/update)
+         "qdot-icnn-reuse-target": ("qdot", {"psi": "icnn", "reuse_transport": True,
+                                             "advantage_critic": "target"}),
+         "advw": ("advw", {}), "td3bc": ("td3bc", {}), "bc": ("bc", {})}
 SHAPES = {"hopper": (11, 3), "halfcheetah": (17, 6)}
+#: Evaluation timing: the environment of each shape (driven by its shipped expert, see eval_cost).
+EVAL_ENVS = {"hopper": "Hopper-v5", "halfcheetah": "HalfCheetah-v5"}
+EVAL_EPISODES, EVAL_INTERVAL, EPISODE_STEPS = 10, 5000, 1000
+#: Time steps simulated per timing (the episodes' first ones); the figure is scaled to EPISODE_STEPS.
+EVAL_TIMED_STEPS = 200
 SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 HERE = Path(__file__).resolve().parent
 
@@ -62,7 +71,8 @@ def _config(algo_key: str, hidden: int | None):
 
 
 def measure(algo: str, shape: str, batch: int = 256, n_data: int = 100_000, hidden: int | None = None,
-            k: int = 1, layout: str = "vmap", steps_per_call: int = 200, min_seconds: float = 4.0) -> dict:
+            k: int = 1, layout: str = "vmap", steps_per_call: int = 200, min_seconds: float = 4.0,
+            eval_share: bool = False) -> dict:
     """Updates per second (all seeds together) after compilation, and FLOP per update."""
     obs, act = SHAPES[shape]
     algo_key = algo
@@ -89,9 +99,65 @@ def measure(algo: str, shape: str, batch: int = 256, n_data: int = 100_000, hidd
         jax.block_until_ready(m)
         calls += 1
     dt = time.perf_counter() - t0
-    return {"algo": algo_key, "shape": shape, "batch": batch, "n_data": n_data, "hidden": hidden or 256,
-            "k": k, "updates_per_s": calls * steps_per_call * k / dt,
-            "flops_per_update": float(cost.get("flops", float("nan"))), "compile_s": compile_s}
+    out = {"algo": algo_key, "shape": shape, "batch": batch, "n_data": n_data, "hidden": hidden or 256,
+           "k": k, "updates_per_s": calls * steps_per_call * k / dt,
+           "flops_per_update": float(cost.get("flops", float("nan"))), "compile_s": compile_s}
+    if eval_share and k == 1:
+        out |= eval_cost(algo, agent, shape, out["updates_per_s"])
+    return out
+
+
+def _per_call_s(f, obs, calls: int = 200) -> float:
+    np.asarray(f(obs))
+    t0 = time.perf_counter()
+    for _ in range(calls):
+        np.asarray(f(obs))
+    return (time.perf_counter() - t0) / calls
+
+
+def eval_cost(algo, agent, shape: str, updates_per_s: float) -> dict:
+    """Seconds of one evaluation at the default protocol and its share of the training time of one
+    default interval (5,000 updates at the measured rate of the same process).
+
+    An evaluation is 10 episodes in lockstep with one batched policy call per time step, then the
+    checkpoint. An untrained agent falls at once, so the physics is driven by the shipped expert
+    (full-length, realistic episodes: the worst case) and the expert's own policy calls are replaced
+    by the agent's: episodes_s = t(expert episodes) - n_steps * (t(expert call) - t(agent call)).
+    ``eval_share`` is evaluation / training time (the issue's "under 10% of training time"),
+    ``eval_share_of_total`` evaluation / (training + evaluation), as the grid's summariser reports it."""
+    import tempfile
+
+    from qdot.agents import sac
+    from qdot.data import policies
+    from qdot.training import checkpoint, evaluation
+
+    env_id = EVAL_ENVS[shape]
+    actor, params = policies.load_policy(env_id, "expert")
+    expert = jax.jit(lambda o: sac.act(actor.apply, params, o))
+    act = jax.jit(algo.act)
+    seeds = evaluation.episode_seeds(0, EVAL_EPISODES)
+    obs = np.zeros((EVAL_EPISODES, SHAPES[shape][0]), np.float32)
+    expert_call, agent_call = _per_call_s(expert, obs), _per_call_s(lambda o: act(agent, o), obs)
+    steps = {"n": 0}
+
+    def policy(o):
+        steps["n"] += 1
+        return np.asarray(expert(o))
+
+    t0 = time.perf_counter()
+    returns = evaluation.run_episodes(policy, env_id, seeds, EVAL_TIMED_STEPS)
+    scale = EPISODE_STEPS / steps["n"]
+    episodes_s = (time.perf_counter() - t0 - steps["n"] * (expert_call - agent_call)) * scale
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        checkpoint.save(Path(tmp), {"agent": agent, "key": jax.random.PRNGKey(0), "step": np.int64(0)})
+        checkpoint_s = time.perf_counter() - t0
+    eval_s = episodes_s + checkpoint_s
+    train_s = EVAL_INTERVAL / updates_per_s
+    return {"eval_s": eval_s, "eval_episodes_s": episodes_s, "checkpoint_s": checkpoint_s,
+            "eval_policy_call_s": agent_call, "eval_timed_steps": steps["n"],
+            "eval_expert_return_timed": float(np.mean(returns)),
+            "eval_share": eval_s / train_s, "eval_share_of_total": eval_s / (train_s + eval_s)}
 
 
 def matmul_peak(width: int = 256, chain: int = 2000) -> float:
@@ -118,8 +184,12 @@ def per_core(spec: dict, cores: int) -> dict:
     procs = [subprocess.Popen(_worker_cmd(c, spec), stdout=subprocess.PIPE, text=True, env=env)
              for c in range(cores)]
     outs = [json.loads(p.communicate()[0].strip().splitlines()[-1]) for p in procs]
-    return {**outs[0], "updates_per_s": sum(o["updates_per_s"] for o in outs), "processes": cores,
-            "per_process": [o["updates_per_s"] for o in outs]}
+    total = {**outs[0], "updates_per_s": sum(o["updates_per_s"] for o in outs), "processes": cores,
+             "per_process": [o["updates_per_s"] for o in outs]}
+    if "eval_share" in outs[0]:  # each process evaluates its own run: the mean over processes
+        total |= {k: float(np.mean([o[k] for o in outs])) for k in ("eval_s", "eval_episodes_s", "checkpoint_s", "eval_share",
+                                                         "eval_share_of_total")}
+    return total
 
 
 def peer_d3rlpy(python: str, obs: int, act: int, batch: int, steps: int) -> dict | None:
@@ -150,12 +220,18 @@ def to_markdown(res: dict) -> str:
              f"(one process, all cores), {res['matmul_peak_single_thread_gflops']:.1f} GFLOP/s (one thread). "
              f"'% of peak' divides by the peak of the layout: one process on all cores uses the first; "
              f"per-core processes use cores x the single-thread figure.", "",
-             "| algo | shape | layout | updates/s | GFLOP/update | % of peak |", "|---|---|---|---:|---:|---:|"]
+             f"'eval share': the time of one evaluation at the default protocol ({EVAL_EPISODES} episodes "
+             f"of {EPISODE_STEPS} steps in lockstep, plus the checkpoint) over the training time of one "
+             f"interval of {EVAL_INTERVAL:,} updates, in the same process (physics driven by the shipped "
+             f"expert, so every episode is full length: the worst case; the agent's own policy call).", "",
+             "| algo | shape | layout | updates/s | GFLOP/update | % of peak | eval s | eval share |",
+             "|---|---|---|---:|---:|---:|---:|---:|"]
     for r in res["rows"]:
         gf = r["flops_per_update"] / 1e9
         layout_peak = (res["matmul_peak_single_thread_gflops"] * r["processes"]) if "processes" in r else peak
         lines.append(f"| {r['algo']} | {r['shape']} | {r['layout']} | {r['updates_per_s']:.0f} | {gf:.3f} | "
-                     f"{100 * r['updates_per_s'] * gf / layout_peak:.0f}% |")
+                     f"{100 * r['updates_per_s'] * gf / layout_peak:.0f}% | "
+                     + (f"{r['eval_s']:.2f} | {100 * r['eval_share']:.1f}% |" if "eval_share" in r else "| |"))
     if res.get("scaling"):
         lines += ["", "## Scaling (all cores, hopper shapes)", "",
                   "| algo | batch | hidden | dataset | updates/s | ms/update |", "|---|---:|---:|---:|---:|---:|"]
@@ -203,10 +279,10 @@ def main():
     for shape in a.shapes.split(","):
         for algo in a.algos.split(","):
             base = {"algo": algo, "shape": shape, "min_seconds": a.seconds}
-            r = measure(**base)
+            r = measure(**base, eval_share=True)
             res["rows"].append({**r, "layout": "all_cores"})
             print(json.dumps(res["rows"][-1]), flush=True)
-            res["rows"].append({**per_core(base, cores), "layout": f"per_core x{cores}"})
+            res["rows"].append({**per_core({**base, "eval_share": True}, cores), "layout": f"per_core x{cores}"})
             print(json.dumps(res["rows"][-1]), flush=True)
             for k in ks if f"{algo}:{shape}" in a.ks_for.split(",") else ():
                 for layout in ("vmap", "unroll") if k > 1 else ():
