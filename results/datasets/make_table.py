@@ -6,6 +6,10 @@ Writes results/datasets/info.json (every `qdot data info` field) next to it. The
 the v2 originals' sizes and normalised data returns as commonly reported in the literature; they
 are not measured here (D4RL cannot be downloaded on this machine), and `qdot data info
 hopper-medium-v2` prints the measured ones where the files exist.
+
+A dataset not made on this machine keeps its entry of the committed info.json (the same id, seed and
+shipped policy give a byte-identical file), so one domain can be refreshed after its policies are
+re-shipped without remaking the other ten files.
 """
 
 import json
@@ -30,7 +34,9 @@ D4RL_V2 = {
 
 
 def main() -> None:
-    rows, infos = [], {}
+    info_path = Path(__file__).parent / "info.json"
+    committed = json.loads(info_path.read_text()) if info_path.exists() else {}
+    infos = {}
     print("| dataset | transitions | episodes | return mean [min, max] | normalised mean | terminals / time-outs "
           "| random / expert ref | D4RL v2: size, normalised mean |")
     print("|---|---:|---:|---|---:|---|---|---|")
@@ -38,17 +44,20 @@ def main() -> None:
         for kind in KINDS:
             ds = f"{env}-{kind}-v5"
             spec = registry.resolve(ds)
-            if not Path(spec.path).exists():
+            if Path(spec.path).exists():
+                i = dataset_info(ds)
+            elif ds in committed:
+                i = committed[ds]
+            else:
                 print(f"| {ds} | not made here | | | | | | |")
                 continue
-            i = dataset_info(ds)
             infos[ds] = i
             size, norm = D4RL_V2[f"{env}-{kind}"]
             print(f"| {ds} | {i['transitions']:,} | {i['episodes']:,} | {i['return_mean']:.1f} "
                   f"[{i['return_min']:.1f}, {i['return_max']:.1f}] | {i.get('normalized_return_mean', float('nan')):.1f} "
                   f"| {i['terminals']:,} / {i.get('timeouts', 0):,} | {i['ref_min']:.2f} / {i['ref_max']:.1f} "
                   f"| {size}, {'—' if norm is None else norm} |")
-    (Path(__file__).parent / "info.json").write_text(json.dumps(infos, indent=2))
+    info_path.write_text(json.dumps(infos, indent=2))
 
 
 if __name__ == "__main__":
