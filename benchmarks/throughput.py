@@ -42,7 +42,13 @@ ALGOS = {"iql": ("iql", {}), "qdot-icnn": ("qdot", {"psi": "icnn"}), "qdot-picnn
          # of the psi step is also the advantage's Q, and XLA computes it once (0.900 GFLOP/update)
          "qdot-icnn-reuse-target": ("qdot", {"psi": "icnn", "reuse_transport": True,
                                              "advantage_critic": "target"}),
-         "advw": ("advw", {}), "td3bc": ("td3bc", {}), "bc": ("bc", {})}
+         "advw": ("advw", {}), "td3bc": ("td3bc", {}), "bc": ("bc", {}),
+         # bf16 matrix products with fp32 accumulation (qdot.networks.precision), alone and with both
+         # Q-DOT speed options
+         "iql-bf16": ("iql", {"matmul_dtype": "bfloat16"}),
+         "qdot-icnn-bf16": ("qdot", {"psi": "icnn", "matmul_dtype": "bfloat16"}),
+         "qdot-icnn-reuse-target-bf16": ("qdot", {"psi": "icnn", "reuse_transport": True,
+                                                  "advantage_critic": "target", "matmul_dtype": "bfloat16"})}
 SHAPES = {"hopper": (11, 3), "halfcheetah": (17, 6)}
 #: Evaluation timing: the environment of each shape (driven by its shipped expert, see eval_cost).
 EVAL_ENVS = {"hopper": "Hopper-v5", "halfcheetah": "HalfCheetah-v5"}

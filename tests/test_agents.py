@@ -22,6 +22,9 @@ VARIANTS = {
     "td3bc": ("td3bc", {}),
     "qdot-icnn": ("qdot", dict(psi="icnn", psi_hidden_dims=(64, 64))),
     "qdot-picnn": ("qdot", dict(psi="picnn", psi_hidden_dims=(64, 64))),
+    # the bf16 speed option (qdot.networks.precision) must pass the same harness
+    "iql-bf16": ("iql", dict(matmul_dtype="bfloat16")),
+    "qdot-icnn-bf16": ("qdot", dict(psi="icnn", psi_hidden_dims=(64, 64), matmul_dtype="bfloat16")),
 }
 
 

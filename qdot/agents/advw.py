@@ -65,6 +65,8 @@ class AdvWAgent(struct.PyTreeNode):
 
 
 def create(config: AdvWConfig, obs_dim: int, act_dim: int, seed: int, total_steps: int) -> AdvWAgent:
+    if config.matmul_dtype != "float32":
+        raise ValueError("AdvW: matmul_dtype other than float32 is not implemented (IQL and Q-DOT have it)")
     rng, k1, k2, k3, k4 = jax.random.split(jax.random.PRNGKey(seed), 5)
     obs, act_ = jnp.zeros((1, obs_dim)), jnp.zeros((1, act_dim))
     actor = SquashedGaussianActor(tuple(config.hidden_dims), act_dim)

@@ -7,7 +7,7 @@ Q-DOT eqs. v, q); ``polyak`` is the target-network update.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Sequence
+from typing import Any, Literal, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -41,6 +41,10 @@ class ValueLearningConfig:
     """Dropout in the actor only (IQL uses 0.1 on kitchen)."""
     cosine_decay: bool = True
     """Decay the actor learning rate with a cosine schedule over the run (IQL's reference)."""
+    matmul_dtype: Literal["float32", "bfloat16"] = "float32"
+    """Speed option, not the paper's: ``bfloat16`` rounds the operands of the networks' hidden matrix
+    products to bf16 with fp32 accumulation (parameters, optimiser and every other operation stay
+    fp32; :mod:`qdot.networks.precision`). Default fp32."""
 
 
 def actor_optimizer(config: ValueLearningConfig, total_steps: int):

@@ -53,8 +53,9 @@ def create(config: IQLConfig, obs_dim: int, act_dim: int, seed: int, total_steps
     rng = jax.random.PRNGKey(seed)
     rng, k_actor, k_critic, k_value = jax.random.split(rng, 4)
     obs, act = jnp.zeros((1, obs_dim)), jnp.zeros((1, act_dim))
-    actor_net = GaussianPolicy(config.hidden_dims, act_dim, config.dropout_rate)
-    critic_net, value_net = DoubleCritic(config.hidden_dims), ValueCritic(config.hidden_dims)
+    actor_net = GaussianPolicy(config.hidden_dims, act_dim, config.dropout_rate, config.matmul_dtype)
+    critic_net = DoubleCritic(config.hidden_dims, matmul_dtype=config.matmul_dtype)
+    value_net = ValueCritic(config.hidden_dims, config.matmul_dtype)
     critic_params = critic_net.init(k_critic, obs, act)
     return IQLAgent(
         actor=common.new_state(actor_net, actor_net.init(k_actor, obs),

@@ -88,9 +88,10 @@ def create(config: QDOTConfig, obs_dim: int, act_dim: int, seed: int, total_step
     rng = jax.random.PRNGKey(seed)
     rng, k_actor, k_critic, k_value, k_psi = jax.random.split(rng, 5)
     obs, act = jnp.zeros((1, obs_dim)), jnp.zeros((1, act_dim))
-    actor_net = GaussianPolicy(config.hidden_dims, act_dim, config.dropout_rate)
-    critic_net, value_net = DoubleCritic(config.hidden_dims), ValueCritic(config.hidden_dims)
-    psi_net = make_potential(config.psi, config.psi_hidden_dims, config.icnn_impl)
+    actor_net = GaussianPolicy(config.hidden_dims, act_dim, config.dropout_rate, config.matmul_dtype)
+    critic_net = DoubleCritic(config.hidden_dims, matmul_dtype=config.matmul_dtype)
+    value_net = ValueCritic(config.hidden_dims, config.matmul_dtype)
+    psi_net = make_potential(config.psi, config.psi_hidden_dims, config.icnn_impl, config.matmul_dtype)
     critic_params = critic_net.init(k_critic, obs, act)
     return QDOTAgent(
         actor=common.new_state(actor_net, actor_net.init(k_actor, obs),

@@ -7,6 +7,8 @@ from typing import Callable, Sequence
 import jax.numpy as jnp
 from flax import linen as nn
 
+from qdot.networks.precision import MatmulDtype, dense_dot_general
+
 #: IQL's ``default_init``: orthogonal kernels with scale sqrt(2).
 ORTHOGONAL_SCALE = jnp.sqrt(2.0)
 
@@ -22,11 +24,13 @@ class MLP(nn.Module):
     activations: Callable = nn.relu
     activate_final: bool = False
     dropout_rate: float = 0.0
+    matmul_dtype: MatmulDtype = "float32"
+    """Precision of the matrix products (:mod:`qdot.networks.precision`)."""
 
     @nn.compact
     def __call__(self, x: jnp.ndarray, training: bool = False) -> jnp.ndarray:
         for i, size in enumerate(self.hidden_dims):
-            x = nn.Dense(size, kernel_init=default_init())(x)
+            x = nn.Dense(size, kernel_init=default_init(), dot_general=dense_dot_general(self.matmul_dtype))(x)
             if i + 1 < len(self.hidden_dims) or self.activate_final:
                 x = self.activations(x)
                 if self.dropout_rate > 0.0:

@@ -8,6 +8,7 @@ import jax.numpy as jnp
 from flax import linen as nn
 
 from qdot.networks.mlp import MLP, default_init
+from qdot.networks.precision import MatmulDtype, dense_dot_general
 
 #: IQL clips the log standard deviation to this range.
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -25,12 +26,15 @@ class GaussianPolicy(nn.Module):
     hidden_dims: Sequence[int]
     action_dim: int
     dropout_rate: float = 0.0
+    matmul_dtype: MatmulDtype = "float32"
 
     @nn.compact
     def __call__(self, observations: jnp.ndarray, training: bool = False):
-        h = MLP(self.hidden_dims, activate_final=True, dropout_rate=self.dropout_rate)(
+        h = MLP(self.hidden_dims, activate_final=True, dropout_rate=self.dropout_rate,
+                matmul_dtype=self.matmul_dtype)(
             observations, training=training)
-        mean = nn.tanh(nn.Dense(self.action_dim, kernel_init=default_init())(h))
+        mean = nn.tanh(nn.Dense(self.action_dim, kernel_init=default_init(),
+                                dot_general=dense_dot_general(self.matmul_dtype))(h))
         log_std = self.param("log_std", nn.initializers.zeros, (self.action_dim,))
         log_std = jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
         return mean, jnp.broadcast_to(log_std, mean.shape)

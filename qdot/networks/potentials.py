@@ -21,6 +21,8 @@ import jax.numpy as jnp
 from flax import linen as nn
 from ott.neural.networks.icnn import ICNN
 
+from qdot.networks.precision import MatmulDtype, matmul
+
 #: Std of the normal initialiser of the ICNN's kernels. OTT's default (lecun_normal) gives
 #: T ~ 7.8 a at init on hopper shapes; this scale plus HIDDEN_DIAG_INIT gives T ~ 1.01 a.
 ICNN_INIT_SCALE = 1e-2
@@ -43,16 +45,21 @@ def _posdef(p, x, rectifier):
     return y + x @ p["lin_kernel"] + p["bias"]
 
 
-def icnn_matmul_apply(p, x):
+def icnn_matmul_apply(p, x, matmul_dtype: MatmulDtype = "float32"):
     """OTT-JAX's ``ICNN.__call__`` (``pos_weights=True``, ReLU) on OTT's own parameter tree, written
     with matrix products. OTT's layers broadcast (batch, dim, units) tensors for the diagonal
     quadratic terms; with T = grad_a psi and its second-order gradient that made the psi step
     2.8x slower on this CPU (11.9 ms vs 4.3 ms at batch 256, hopper shapes). The result equals
-    OTT's to float32 round-off (tests/test_potentials.py checks it)."""
+    OTT's to float32 round-off (tests/test_potentials.py checks it).
+
+    ``matmul_dtype="bfloat16"`` rounds only the hidden-to-hidden products z @ relu(W_z) (the 256 x 256
+    ones); the input terms on x = (s, a), among them the final 1/2 ||x||^2 that makes T ~ a, stay fp32,
+    so the identity part of T keeps full precision. Convexity is unaffected (relu(W_z) >= 0 either way)."""
     n_hidden = len([k for k in p if k.startswith("w_zs_")])
     z = nn.relu(_posdef(p["w_xs_0"], x, nn.softplus))
     for i in range(n_hidden):
-        z = nn.relu(z @ nn.relu(p[f"w_zs_{i}"]["kernel"]) + _posdef(p[f"w_xs_{i + 1}"], x, nn.softplus))
+        z = nn.relu(matmul(z, nn.relu(p[f"w_zs_{i}"]["kernel"]), matmul_dtype)
+                    + _posdef(p[f"w_xs_{i + 1}"], x, nn.softplus))
     z = z + _posdef(p["pos_def_potentials"], x, nn.relu)
     return z[..., 0]
 
@@ -67,18 +74,22 @@ class ICNNPotential(nn.Module):
 
     hidden_dims: Sequence[int]
     impl: str = "matmul"
+    matmul_dtype: MatmulDtype = "float32"
 
     @nn.compact
     def __call__(self, observations: jnp.ndarray, actions: jnp.ndarray) -> jnp.ndarray:
         x = jnp.concatenate([observations, actions], axis=-1)
         icnn = ICNN(dim_data=x.shape[-1], dim_hidden=tuple(self.hidden_dims), pos_weights=True,
                     init_fn=nn.initializers.normal(ICNN_INIT_SCALE), name="ICNN_0")
+        if self.impl == "ott" and self.matmul_dtype != "float32":
+            raise ValueError("matmul_dtype other than float32 needs icnn_impl='matmul'")
         if self.impl == "ott" or self.is_initializing():
             return jnp.reshape(icnn(x), x.shape[:-1])
         if self.impl != "matmul":
             raise ValueError(f"unknown ICNN implementation {self.impl!r} (expected 'matmul' or 'ott')")
         flat = x.reshape((-1, x.shape[-1]))
-        return jnp.reshape(icnn_matmul_apply(self.variables["params"]["ICNN_0"], flat), x.shape[:-1])
+        return jnp.reshape(icnn_matmul_apply(self.variables["params"]["ICNN_0"], flat, self.matmul_dtype),
+                           x.shape[:-1])
 
 
 class PositiveDense(nn.Module):
@@ -153,10 +164,13 @@ def identity_init(params):
     return jax.tree_util.tree_map_with_path(fix, params)
 
 
-def make_potential(kind: str, hidden_dims: Sequence[int], icnn_impl: str = "matmul") -> nn.Module:
+def make_potential(kind: str, hidden_dims: Sequence[int], icnn_impl: str = "matmul",
+                   matmul_dtype: MatmulDtype = "float32") -> nn.Module:
     if kind == "icnn":
-        return ICNNPotential(tuple(hidden_dims), icnn_impl)
+        return ICNNPotential(tuple(hidden_dims), icnn_impl, matmul_dtype)
     if kind == "picnn":
+        if matmul_dtype != "float32":
+            raise ValueError("matmul_dtype other than float32 is implemented for the icnn potential only")
         return PICNNPotential(tuple(hidden_dims))
     raise ValueError(f"unknown potential {kind!r} (expected 'icnn' or 'picnn')")
 

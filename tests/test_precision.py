@@ -1,0 +1,63 @@
+"""The bf16 matmul option: products equal fp32 products of the bf16-rounded operands, gradients
+follow the documented rule, and the option changes results by rounding only."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from qdot.networks.potentials import ICNNPotential, identity_init, transport
+from qdot.networks.precision import MIN_BF16_WIDTH, bf16_matmul, matmul
+
+
+def _round(x):
+    return np.asarray(jnp.asarray(x).astype(jnp.bfloat16).astype(jnp.float32), np.float64)
+
+
+def test_product_is_the_exact_product_of_rounded_operands():
+    rng = np.random.default_rng(0)
+    x = jnp.asarray(rng.normal(size=(8, 32)), jnp.float32)
+    w = jnp.asarray(rng.normal(size=(32, 24)), jnp.float32)
+    # bf16 x bf16 products are exact in fp32; only the fp32 accumulation order can differ
+    np.testing.assert_allclose(np.asarray(bf16_matmul(x, w)), _round(x) @ _round(w), rtol=1e-5, atol=1e-5)
+    # and they differ from the fp32 product by the rounding of the operands (about 2^-8 relative)
+    err = np.abs(np.asarray(bf16_matmul(x, w)) - np.asarray(x @ w)).max()
+    assert 1e-4 < err < 0.2
+
+
+def test_narrow_products_stay_fp32():
+    rng = np.random.default_rng(1)
+    x = jnp.asarray(rng.normal(size=(8, 32)), jnp.float32)
+    w = jnp.asarray(rng.normal(size=(32, MIN_BF16_WIDTH - 1)), jnp.float32)
+    np.testing.assert_array_equal(np.asarray(bf16_matmul(x, w)), np.asarray(x @ w))
+
+
+def test_gradients_follow_the_rule():
+    rng = np.random.default_rng(2)
+    x = jnp.asarray(rng.normal(size=(8, 32)), jnp.float32)
+    w = jnp.asarray(rng.normal(size=(32, 24)), jnp.float32)
+    g = jnp.asarray(rng.normal(size=(8, 24)), jnp.float32)
+    dx, dw = jax.vjp(bf16_matmul, x, w)[1](g)
+    np.testing.assert_allclose(np.asarray(dx), _round(g) @ _round(w).T, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(dw), _round(x).T @ np.asarray(g, np.float64), rtol=1e-5, atol=1e-5)
+
+
+def test_bad_dtype_is_rejected():
+    with pytest.raises(ValueError, match="bfloat16"):
+        matmul(jnp.ones((2, 2)), jnp.ones((2, 2)), "float16")
+
+
+def test_bf16_potential_stays_convex_and_close_to_fp32():
+    """Convexity holds by construction at either precision: T is monotone, <T(a)-T(b), a-b> >= 0; and
+    the identity part of T is exact because the input terms stay fp32."""
+    rng = np.random.default_rng(3)
+    s = jnp.asarray(rng.normal(size=(64, 11)), jnp.float32)
+    a, b = (jnp.asarray(rng.uniform(-1, 1, (64, 3)), jnp.float32) for _ in range(2))
+    f32, bf = ICNNPotential((64, 64)), ICNNPotential((64, 64), matmul_dtype="bfloat16")
+    params = identity_init(f32.init(jax.random.PRNGKey(0), s, a))
+    # push the hidden layers away from their tiny init so that the bf16 products matter
+    params = jax.tree_util.tree_map(lambda p: p * 30.0 if p.ndim == 2 and p.shape[0] == 64 else p, params)
+    t_bf = lambda x: transport(bf.apply, params, s, x)  # noqa: E731
+    assert float(jnp.min(jnp.sum((t_bf(a) - t_bf(b)) * (a - b), axis=-1))) >= -1e-5
+    diff = np.abs(np.asarray(t_bf(a)) - np.asarray(transport(f32.apply, params, s, a)))
+    assert 0 < diff.max() < 0.05
