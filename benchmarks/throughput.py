@@ -35,6 +35,7 @@ import numpy as np
 
 from qdot import agents
 from qdot.training import loop
+from qdot.training.config import EVAL_PROTOCOL
 
 ALGOS = {"iql": ("iql", {}), "qdot-icnn": ("qdot", {"psi": "icnn"}), "qdot-picnn": ("qdot", {"psi": "picnn"}),
          "qdot-icnn-reuse": ("qdot", {"psi": "icnn", "reuse_transport": True}),
@@ -52,7 +53,9 @@ ALGOS = {"iql": ("iql", {}), "qdot-icnn": ("qdot", {"psi": "icnn"}), "qdot-picnn
 SHAPES = {"hopper": (11, 3), "halfcheetah": (17, 6)}
 #: Evaluation timing: the environment of each shape (driven by its shipped expert, see eval_cost).
 EVAL_ENVS = {"hopper": "Hopper-v5", "halfcheetah": "HalfCheetah-v5"}
-EVAL_EPISODES, EVAL_INTERVAL, EPISODE_STEPS = 10, 5000, 1000
+#: The default protocol of the locomotion runs (qdot.training.config), and the tasks' episode length.
+EVAL_INTERVAL, EVAL_EPISODES = EVAL_PROTOCOL["locomotion"]
+EPISODE_STEPS = 1000
 #: Time steps simulated per timing (the episodes' first ones); the figure is scaled to EPISODE_STEPS.
 EVAL_TIMED_STEPS = 200
 SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"

@@ -29,8 +29,13 @@ MatmulDtype = Literal["float32", "bfloat16"]
 MIN_BF16_WIDTH = 16
 
 
+def _wide(x, w) -> bool:
+    """Whether the product x @ w is wide enough for bf16 (see MIN_BF16_WIDTH)."""
+    return min(x.shape[-1], w.shape[-1]) >= MIN_BF16_WIDTH
+
+
 def _bf16_dot(x, w):
-    if x.shape[-1] < MIN_BF16_WIDTH or w.shape[-1] < MIN_BF16_WIDTH:
+    if not _wide(x, w):
         return x @ w
     return jnp.matmul(x.astype(jnp.bfloat16), w.astype(jnp.bfloat16), preferred_element_type=jnp.float32)
 
@@ -50,7 +55,7 @@ def _bwd(res, g):
     which XLA's CPU runtime does not run as bf16 x bf16 -> fp32), on the bf16-rounded x."""
     x, w = res
     dx = bf16_matmul(g, jnp.swapaxes(w, -1, -2))
-    xr = x.astype(jnp.bfloat16).astype(x.dtype) if min(x.shape[-1], w.shape[-1]) >= MIN_BF16_WIDTH else x
+    xr = x.astype(jnp.bfloat16).astype(x.dtype) if _wide(x, w) else x
     x2, g2 = xr.reshape((-1, x.shape[-1])), g.reshape((-1, g.shape[-1]))
     dw = x2.T @ g2
     return dx.astype(x.dtype), dw.astype(w.dtype)
