@@ -50,10 +50,16 @@ def _timed(f, *args) -> tuple[float, float]:
 
 
 def main():
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--matmul-dtype", default="float32", choices=["float32", "bfloat16"],
+                    help="precision of the matrix products (qdot.networks.precision)")
+    opts = ap.parse_args()
     obs_dim, act_dim = SHAPES["hopper"]
     data = synthetic(10_000, obs_dim, act_dim)
     batch = loop.sample_batch(data, jax.random.PRNGKey(0), BATCH)
-    cfg = Q.QDOTConfig()
+    cfg = Q.QDOTConfig(matmul_dtype=opts.matmul_dtype)
     ag = Q.create(cfg, obs_dim, act_dim, 0, 1_000_000)
     s, a = batch["observations"], batch["actions"]
     parts = {
@@ -82,12 +88,12 @@ def main():
     gf, ms = _timed(lambda agent: Q.update(agent, batch)[0], ag)
     whole = {"part": "whole step (fused)", "gflop": gf, "ms": ms}
     print(json.dumps(whole), flush=True)
-    res = {**provenance(), "batch": BATCH, "shape": "hopper", "rows": rows, "whole": whole}
-    out = HERE / "results" / "profile_qdot"
+    res = {**provenance(), "matmul_dtype": opts.matmul_dtype, "batch": BATCH, "shape": "hopper", "rows": rows, "whole": whole}
+    out = HERE / "results" / ("profile_qdot" + ("" if opts.matmul_dtype == "float32" else "_bf16"))
     out.with_suffix(".json").write_text(json.dumps(res, indent=2))
     total_ms = sum(r["ms"] for r in rows)
     lines = [f"# Q-DOT step profile (commit `{res['commit'][:10]}`, jax {res['machine']['jax']}, "
-             f"{res['machine']['backend']})", "", f"Command: `{res['command']}`. Hopper shapes, batch {BATCH}, "
+             f"{res['machine']['backend']}, matmul {opts.matmul_dtype})", "", f"Command: `{res['command']}`. Hopper shapes, batch {BATCH}, "
              "each part compiled alone and timed over "
              f"{REPEATS} calls (dispatch included); GFLOP from XLA's cost analysis.", "",
              "| part | GFLOP | ms | share of parts' time | GFLOP/s |", "|---|---:|---:|---:|---:|"]

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from qdot.networks.potentials import ICNNPotential, identity_init, transport
-from qdot.networks.precision import MIN_BF16_WIDTH, bf16_matmul, matmul
+from qdot.networks.precision import MIN_BF16_WIDTH, TRANSPOSE_BLOCK, bf16_matmul, matmul, transposed_copy
 
 
 def _round(x):
@@ -39,7 +39,42 @@ def test_gradients_follow_the_rule():
     g = jnp.asarray(rng.normal(size=(8, 24)), jnp.float32)
     dx, dw = jax.vjp(bf16_matmul, x, w)[1](g)
     np.testing.assert_allclose(np.asarray(dx), _round(g) @ _round(w).T, rtol=1e-5, atol=1e-5)
-    np.testing.assert_allclose(np.asarray(dw), _round(x).T @ np.asarray(g, np.float64), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(dw), _round(x).T @ _round(g), rtol=1e-5, atol=1e-5)
+    # the rule differs from fp32 gradients by rounding only
+    assert 1e-4 < np.abs(np.asarray(dw) - np.asarray(x).T @ np.asarray(g)).max() < 0.2
+
+
+def test_narrow_gradients_are_fp32_products():
+    rng = np.random.default_rng(4)
+    x = jnp.asarray(rng.normal(size=(8, 32)), jnp.float32)
+    w = jnp.asarray(rng.normal(size=(32, 3)), jnp.float32)
+    g = jnp.asarray(rng.normal(size=(8, 3)), jnp.float32)
+    dx, dw = jax.vjp(bf16_matmul, x, w)[1](g)
+    np.testing.assert_allclose(np.asarray(dx), np.asarray(g) @ np.asarray(w).T, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(dw), np.asarray(x).T @ np.asarray(g), rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("shape", [(5, 3), (7, TRANSPOSE_BLOCK), (9, 2 * TRANSPOSE_BLOCK + 5), (2, 6, 70)])
+def test_transposed_copy_is_the_transpose(shape):
+    m = jnp.asarray(np.random.default_rng(5).normal(size=shape), jnp.float32)
+    np.testing.assert_array_equal(np.asarray(jax.jit(transposed_copy)(m)), np.swapaxes(np.asarray(m), -1, -2))
+
+
+def test_second_order_gradient_matches_fp32_to_rounding():
+    """Q-DOT's psi step differentiates through a gradient: d/dw of <v, d/dx f(x @ w)> keeps the rule
+    at the second order and stays within bf16 rounding of the fp32 value."""
+    rng = np.random.default_rng(6)
+    x = jnp.asarray(rng.normal(size=(16, 32)), jnp.float32)
+    w = jnp.asarray(rng.normal(size=(32, 32)) / 6, jnp.float32)
+    v = jnp.asarray(rng.normal(size=(16, 32)), jnp.float32)
+
+    def second(mm):
+        inner = lambda w_, x_: jnp.sum(jnp.tanh(mm(x_, w_)) ** 2)  # noqa: E731
+        return jax.grad(lambda w_: jnp.sum(v * jax.grad(inner, argnums=1)(w_, x)))(w)
+
+    got, ref = np.asarray(second(bf16_matmul)), np.asarray(second(jnp.matmul))
+    rel = np.abs(got - ref).max() / np.abs(ref).max()
+    assert 1e-4 < rel < 0.05
 
 
 def test_bad_dtype_is_rejected():

@@ -41,7 +41,11 @@ def _posdef(p, x, rectifier):
     """OTT's ``PosDefPotentials`` with matmuls: 1/2 x^2 @ rect(D) + 1/2 sum_r (x A_r)^2 + x B + c."""
     y = 0.5 * (x**2) @ rectifier(p["diag_kernel"])
     if "quad_kernel" in p:
-        y = y + 0.5 * jnp.sum(jnp.einsum("bd,pdr->bpr", x, p["quad_kernel"]) ** 2, axis=-1)
+        # OTT's einsum "bd,pdr->bpr" as one product x @ A with A[d, (p, r)] = quad_kernel[p, d, r]:
+        # the same sums, without the (batch, units, rank) transposes the einsum's gradients need
+        units, dim, rank = p["quad_kernel"].shape
+        a_flat = jnp.transpose(p["quad_kernel"], (1, 0, 2)).reshape(dim, units * rank)
+        y = y + 0.5 * jnp.sum(((x @ a_flat).reshape(x.shape[0], units, rank)) ** 2, axis=-1)
     return y + x @ p["lin_kernel"] + p["bias"]
 
 

@@ -6,9 +6,11 @@ hidden-layer matrix products are rounded to bfloat16, and the products are accum
 (``preferred_element_type=float32``). On CPUs with AVX512-BF16 / AMX-BF16 XLA runs such products
 about 1.8x faster than fp32 ones (``benchmarks/results/throughput.md``).
 
-The input gradient of the backward pass uses the same rule (cotangents rounded to bf16, fp32
-accumulation); the weight gradient is an fp32 product (see ``_bwd``). Without the custom VJP, JAX
-would transpose the product into mixed bf16 x fp32 products, which run at the fp32 speed or slower.
+Both products of the backward pass, the input gradient g @ w^T and the weight gradient x^T @ g, use
+the same rule (operands, cotangents included, rounded to bf16; fp32 accumulation), as mixed-precision
+training does on accelerators. Without the custom VJP, JAX would transpose the product into mixed
+bf16 x fp32 products, which run at the fp32 speed or slower; with transposes left to XLA, the bf16
+backward products would also run at the fp32 rate (:func:`transposed_copy`).
 The backward rule is written with the same function, so second-order gradients (Q-DOT's psi step
 differentiates through T = grad_a psi) keep the rule at every order.
 """
@@ -50,18 +52,58 @@ def _fwd(x, w):
     return bf16_matmul(x, w), (x, w)
 
 
+#: Width of the column blocks from which :func:`transposed_copy` assembles a transpose.
+TRANSPOSE_BLOCK = 32
+
+
+@jax.custom_vjp
+def transposed_copy(m: jnp.ndarray) -> jnp.ndarray:
+    """m with its last two axes swapped, materialised as a concatenation of transposed column blocks.
+
+    Why not ``swapaxes``: XLA folds a transpose into the dimension numbers of the product that reads
+    it, and its CPU runtime runs a bf16 product whose operand is transposed that way at the fp32 rate
+    (it converts the operands to fp32; 236 us against 109 us for a 256 x 256 x 256 product on one core
+    of this machine). A concatenation is not folded, so the product keeps the bf16 kernel; building it
+    costs about 55 us per 256 x 256 matrix. Same values, any shape. Its VJP is itself (the transpose
+    of a transpose), not the pads and sums JAX would derive from the slices."""
+    return _block_transpose(m)
+
+
+def _block_transpose(m):
+    n = m.shape[-1]
+    blocks = [jnp.swapaxes(m[..., i:i + TRANSPOSE_BLOCK], -1, -2) for i in range(0, n, TRANSPOSE_BLOCK)]
+    return blocks[0] if len(blocks) == 1 else jnp.concatenate(blocks, axis=-2)
+
+
+transposed_copy.defvjp(lambda m: (transposed_copy(m), None), lambda _, ct: (transposed_copy(ct),))
+
+
+def _round(x):
+    return x.astype(jnp.bfloat16).astype(x.dtype)
+
+
+def _rule_dot(a, b):
+    """a @ b with bf16-rounded operands and fp32 accumulation, whatever its shape (a product narrower
+    than MIN_BF16_WIDTH, e.g. a weight gradient over a batch of 8, is the fp32 product of the rounded
+    operands, which has the same value)."""
+    return bf16_matmul(a, b) if _wide(a, b) else bf16_matmul(_round(a), _round(b))
+
+
 def _bwd(res, g):
-    """dx = g @ w^T with the same rule; dw = x^T @ g in fp32 (a product contracting over the batch,
-    which XLA's CPU runtime does not run as bf16 x bf16 -> fp32), on the bf16-rounded x."""
+    """dx = g @ w^T and dw = x^T @ g, both with the forward's rule (bf16 operands, fp32 accumulation)
+    when the forward product was wide, on materialised transposes (:func:`transposed_copy`);
+    plain fp32 products otherwise."""
     x, w = res
-    dx = bf16_matmul(g, jnp.swapaxes(w, -1, -2))
-    xr = x.astype(jnp.bfloat16).astype(x.dtype) if _wide(x, w) else x
-    x2, g2 = xr.reshape((-1, x.shape[-1])), g.reshape((-1, g.shape[-1]))
-    dw = x2.T @ g2
+    x2, g2 = x.reshape((-1, x.shape[-1])), g.reshape((-1, g.shape[-1]))
+    if not _wide(x, w):
+        return g @ jnp.swapaxes(w, -1, -2), x2.T @ g2
+    dx = _rule_dot(g, transposed_copy(w))
+    dw = _rule_dot(transposed_copy(x2), g2)
     return dx.astype(x.dtype), dw.astype(w.dtype)
 
 
 bf16_matmul.defvjp(_fwd, _bwd)
+
 
 
 def matmul(x: jnp.ndarray, w: jnp.ndarray, dtype: MatmulDtype = "float32") -> jnp.ndarray:
