@@ -15,6 +15,8 @@ fp32 matmul peak measured by this script in the same run (256-wide matmuls chain
 call). It then measures how step time grows with batch size, hidden width and dataset size, and
 runs d3rlpy's IQL (PyTorch) in its own virtual environment on the same synthetic data and batch.
 Output: ``benchmarks/results/throughput.json`` and ``throughput.md``, with the commit and machine.
+An interrupted run resumes: rerun the same command at the same commit and the figures already in
+``throughput.partial.json`` are kept.
 """
 
 from __future__ import annotations
@@ -278,40 +280,62 @@ def main():
         print(json.dumps(measure(**json.loads(a.worker))))
         return
     cores = os.cpu_count() or 1
-    res = {**provenance(), "matmul_peak_gflops": matmul_peak(), "rows": [], "scaling": [], "peer": {}}
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # Resumable: every figure is saved to <out>.partial.json as soon as it is measured; a rerun of the
+    # same command at the same commit keeps those and measures only the rest.
+    partial = out.with_suffix(".partial.json")
+    res = {**provenance(), "rows": [], "scaling": [], "peer": {}, "done": {}}
+    if partial.exists():
+        old = json.loads(partial.read_text())
+        if (old.get("commit"), old.get("command")) == (res["commit"], res["command"]):
+            res = old
+            print(f"resuming {partial}: {len(res['done'])} figures kept", flush=True)
+
+    def once(key: str, fn, section: str | None = None):
+        if key not in res["done"]:
+            value = fn()
+            res["done"][key] = value
+            if section == "peer":
+                res["peer"][key.split(":", 1)[1]] = value
+            elif section:
+                res[section].append(value)
+            partial.write_text(json.dumps(res, indent=2))
+            print(json.dumps(value), flush=True)
+        return res["done"][key]
+
     env1 = {**os.environ, "XLA_FLAGS": SINGLE_THREAD}
-    res["matmul_peak_single_thread_gflops"] = float(subprocess.run(
+    res["matmul_peak_gflops"] = once("peak", matmul_peak)
+    res["matmul_peak_single_thread_gflops"] = once("peak_single_thread", lambda: float(subprocess.run(
         ["taskset", "-c", "0", sys.executable, "-c",
          "import sys; sys.path.insert(0, %r); from throughput import matmul_peak; print(matmul_peak())" % str(HERE)],
-        capture_output=True, text=True, env=env1).stdout.strip().splitlines()[-1])
+        capture_output=True, text=True, env=env1).stdout.strip().splitlines()[-1]))
     ks = [int(x) for x in a.ks.split(",")]
     for shape in a.shapes.split(","):
         for algo in a.algos.split(","):
             base = {"algo": algo, "shape": shape, "min_seconds": a.seconds}
-            r = measure(**base, eval_share=True)
-            res["rows"].append({**r, "layout": "all_cores"})
-            print(json.dumps(res["rows"][-1]), flush=True)
-            res["rows"].append({**per_core({**base, "eval_share": True}, cores), "layout": f"per_core x{cores}"})
-            print(json.dumps(res["rows"][-1]), flush=True)
+            once(f"row:{algo}:{shape}:all_cores",
+                 lambda: {**measure(**base, eval_share=True), "layout": "all_cores"}, "rows")
+            once(f"row:{algo}:{shape}:per_core",
+                 lambda: {**per_core({**base, "eval_share": True}, cores), "layout": f"per_core x{cores}"}, "rows")
             for k in ks if f"{algo}:{shape}" in a.ks_for.split(",") else ():
                 for layout in ("vmap", "unroll") if k > 1 else ():
-                    res["rows"].append({**measure(**base, k=k, layout=layout), "layout": f"{layout}_{k}"})
-                    print(json.dumps(res["rows"][-1]), flush=True)
+                    once(f"row:{algo}:{shape}:{layout}_{k}",
+                         lambda: {**measure(**base, k=k, layout=layout), "layout": f"{layout}_{k}"}, "rows")
     if not a.no_scaling:
         for algo in ("iql", "qdot-icnn"):
             for kw in ({"batch": 256}, {"batch": 1024}, {"batch": 4096}, {"hidden": 512}, {"hidden": 1024},
                        {"n_data": 1_000_000}, {"n_data": 2_000_000}):
-                res["scaling"].append(measure(algo=algo, shape="hopper", min_seconds=a.seconds, **kw))
-                print(json.dumps(res["scaling"][-1]), flush=True)
+                once(f"scaling:{algo}:{json.dumps(kw)}",
+                     lambda: measure(algo=algo, shape="hopper", min_seconds=a.seconds, **kw), "scaling")
     if Path(a.peer_python).exists():
         for shape in a.shapes.split(","):
             obs, act = SHAPES[shape]
-            res["peer"][shape] = peer_d3rlpy(a.peer_python, obs, act, 256, a.peer_steps)
-            print(json.dumps(res["peer"][shape]), flush=True)
-    out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+            once(f"peer:{shape}", lambda: peer_d3rlpy(a.peer_python, obs, act, 256, a.peer_steps), "peer")
+    res.pop("done")
     out.with_suffix(".json").write_text(json.dumps(res, indent=2))
     out.with_suffix(".md").write_text(to_markdown(res))
+    partial.unlink(missing_ok=True)
     print(to_markdown(res))
 
 
