@@ -96,3 +96,32 @@ def test_bf16_potential_stays_convex_and_close_to_fp32():
     assert float(jnp.min(jnp.sum((t_bf(a) - t_bf(b)) * (a - b), axis=-1))) >= -1e-5
     diff = np.abs(np.asarray(t_bf(a)) - np.asarray(transport(f32.apply, params, s, a)))
     assert 0 < diff.max() < 0.05
+
+
+#: (observation, action) sizes of the supported tasks: halfcheetah/walker2d, antmaze, kitchen. Their
+#: first layers (17 to 68 inputs) are wide enough for bf16, unlike hopper's (11, 14).
+TASK_SHAPES = [(17, 6), (29, 8), (59, 9)]
+
+
+@pytest.mark.parametrize("algo_name,shape", [("iql", s) for s in TASK_SHAPES] + [("qdot", (17, 6))])
+def test_bf16_update_runs_at_every_task_shape(algo_name, shape):
+    """A compiled bf16 update executes at the tasks' shapes. Regression: a transpose of a matrix with
+    fewer than two column blocks was folded into its product, and XLA's CPU runtime refused the
+    resulting bf16 product (UNIMPLEMENTED: DotThunk BF16 x BF16 = F32) on halfcheetah shapes."""
+    import dataclasses
+
+    from qdot import agents
+    from qdot.training import loop
+
+    algo = agents.get(algo_name)
+    obs_dim, act_dim = shape
+    cfg = dataclasses.replace(algo.Config(), matmul_dtype="bfloat16")
+    agent = algo.create(cfg, obs_dim, act_dim, 0, 100)
+    rng = np.random.default_rng(7)
+    n = 512
+    data = {"observations": rng.normal(size=(n, obs_dim)), "actions": rng.uniform(-1, 1, (n, act_dim)),
+            "rewards": rng.normal(size=n), "masks": np.ones(n), "next_observations": rng.normal(size=(n, obs_dim))}
+    data = {k: jnp.asarray(v, jnp.float32) for k, v in data.items()}
+    batch = loop.sample_batch(data, jax.random.PRNGKey(0), 256)
+    agent, metrics = jax.jit(algo.update)(agent, batch)
+    assert all(np.isfinite(float(v)) for v in jax.tree_util.tree_leaves(metrics))

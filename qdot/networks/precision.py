@@ -71,8 +71,12 @@ def transposed_copy(m: jnp.ndarray) -> jnp.ndarray:
 
 def _block_transpose(m):
     n = m.shape[-1]
-    blocks = [jnp.swapaxes(m[..., i:i + TRANSPOSE_BLOCK], -1, -2) for i in range(0, n, TRANSPOSE_BLOCK)]
-    return blocks[0] if len(blocks) == 1 else jnp.concatenate(blocks, axis=-2)
+    if n == 1:  # a transpose of a single column is a reshape
+        return jnp.swapaxes(m, -1, -2)
+    # at least two blocks: a single block would be a plain transpose, which XLA folds
+    width = min(TRANSPOSE_BLOCK, -(-n // 2))
+    blocks = [jnp.swapaxes(m[..., i:i + width], -1, -2) for i in range(0, n, width)]
+    return jnp.concatenate(blocks, axis=-2)
 
 
 transposed_copy.defvjp(lambda m: (transposed_copy(m), None), lambda _, ct: (transposed_copy(ct),))
