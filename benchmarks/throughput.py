@@ -16,7 +16,8 @@ call). It then measures how step time grows with batch size, hidden width and da
 runs d3rlpy's IQL (PyTorch) in its own virtual environment on the same synthetic data and batch.
 Output: ``benchmarks/results/throughput.json`` and ``throughput.md``, with the commit and machine.
 An interrupted run resumes: rerun the same command at the same commit and the figures already in
-``throughput.partial.json`` are kept.
+``throughput.partial.json`` are kept (``--resume-other-commit`` keeps them across commits; the JSON
+then records each figure's commit in ``figure_commits``).
 """
 
 from __future__ import annotations
@@ -223,6 +224,18 @@ def provenance() -> dict:
                         "devices": [str(d) for d in jax.devices()]}}
 
 
+def _commit_note(res: dict) -> list[str]:
+    """A line saying which figures a resumed run measured at which commit (none if all at one)."""
+    by_commit: dict[str, int] = {}
+    for c in res.get("figure_commits", {}).values():
+        by_commit[c] = by_commit.get(c, 0) + 1
+    if len(by_commit) <= 1:
+        return []
+    parts = ", ".join(f"{n} at `{c[:10]}`" for c, n in by_commit.items())
+    return [f"Resumed run: figures measured at more than one commit ({parts}; `figure_commits` in the "
+            "JSON names each).", ""]
+
+
 def to_markdown(res: dict) -> str:
     peak = res["matmul_peak_gflops"]
     lines = [f"# Throughput (commit `{res['commit'][:10]}`, {res['machine']['cpus']} CPUs, "
@@ -231,6 +244,7 @@ def to_markdown(res: dict) -> str:
              f"(one process, all cores), {res['matmul_peak_single_thread_gflops']:.1f} GFLOP/s (one thread). "
              f"'% of peak' divides by the peak of the layout: one process on all cores uses the first; "
              f"per-core processes use cores x the single-thread figure.", "",
+             *_commit_note(res),
              f"'eval share': the time of one evaluation at the default protocol ({EVAL_EPISODES} episodes "
              f"of {EPISODE_STEPS} steps in lockstep, plus the checkpoint) over the training time of one "
              f"interval of {EVAL_INTERVAL:,} updates, in the same process (physics driven by the shipped "
@@ -275,6 +289,9 @@ def main():
     p.add_argument("--peer-python", default=str(HERE.parent / ".venv-d3rlpy" / "bin" / "python"))
     p.add_argument("--peer-steps", type=int, default=3000)
     p.add_argument("--out", default=str(HERE / "results" / "throughput"))
+    p.add_argument("--resume-other-commit", action="store_true",
+                   help="keep the figures of an interrupted run of the same command made at another commit "
+                        "(each figure's commit is recorded in figure_commits)")
     a = p.parse_args()
     if a.worker:
         print(json.dumps(measure(**json.loads(a.worker))))
@@ -285,17 +302,22 @@ def main():
     # Resumable: every figure is saved to <out>.partial.json as soon as it is measured; a rerun of the
     # same command at the same commit keeps those and measures only the rest.
     partial = out.with_suffix(".partial.json")
-    res = {**provenance(), "rows": [], "scaling": [], "peer": {}, "done": {}}
+    res = {**provenance(), "rows": [], "scaling": [], "peer": {}, "done": {}, "figure_commits": {}}
     if partial.exists():
         old = json.loads(partial.read_text())
-        if (old.get("commit"), old.get("command")) == (res["commit"], res["command"]):
-            res = old
-            print(f"resuming {partial}: {len(res['done'])} figures kept", flush=True)
+        same_commit = old.get("commit") == res["commit"]
+        command = res["command"].replace(" --resume-other-commit", "")
+        if old.get("command") == command and (same_commit or a.resume_other_commit):
+            old.setdefault("figure_commits", {k: old["commit"] for k in old["done"]})
+            res = {**old, "commit": res["commit"], "command": command}
+            print(f"resuming {partial}: {len(res['done'])} figures kept (measured at "
+                  f"{sorted(set(res['figure_commits'].values()))})", flush=True)
 
     def once(key: str, fn, section: str | None = None):
         if key not in res["done"]:
             value = fn()
             res["done"][key] = value
+            res["figure_commits"][key] = res["commit"]
             if section == "peer":
                 res["peer"][key.split(":", 1)[1]] = value
             elif section:
