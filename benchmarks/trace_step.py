@@ -64,15 +64,13 @@ def main():
         jax.block_until_ready(m)
     events = _xla_events(trace_dir)
     shutil.rmtree(trace_dir, ignore_errors=True)
-    by_kind, by_op, count = collections.defaultdict(float), collections.defaultdict(float), collections.Counter()
+    by_kind = collections.defaultdict(float)
     for e in events:
         by_kind[e["name"].split(".")[0]] += e["dur"] / TRACED_UPDATES / 1e3
-        by_op[e["name"]] += e["dur"] / TRACED_UPDATES / 1e3
-        count[e["name"]] += 1
     total = sum(by_kind.values())
     res = {**provenance(), "algo": opts.algo, "updates": TRACED_UPDATES, "ms_per_update": total,
            "by_kind_ms": dict(sorted(by_kind.items(), key=lambda kv: -kv[1])),
-           "ops_per_update": sum(count.values()) / TRACED_UPDATES}
+           "ops_per_update": len(events) / TRACED_UPDATES}
     out = HERE / "results" / f"trace_{opts.algo}"
     out.with_suffix(".json").write_text(json.dumps(res, indent=2))
     lines = [f"# Trace of the compiled {opts.algo} step (commit `{res['commit'][:10]}`, jax "

@@ -28,20 +28,20 @@ VARIANTS = {
 }
 
 
-def make(variant, seed=0, total_steps=100):
+def make(variant, seed=0, total_steps=100, obs_dim=OBS, act_dim=ACT):
     name, extra = VARIANTS[variant]
     algo = agents.get(name)
     cfg = dataclasses.replace(algo.Config(), **SMALL, **extra)
-    return algo, algo.create(cfg, OBS, ACT, seed, total_steps)
+    return algo, algo.create(cfg, obs_dim, act_dim, seed, total_steps)
 
 
-def batch(seed=0):
+def batch(seed=0, obs_dim=OBS, act_dim=ACT):
     rng = np.random.default_rng(seed)
-    return {"observations": jnp.asarray(rng.normal(size=(B, OBS)), jnp.float32),
-            "actions": jnp.asarray(rng.uniform(-0.99, 0.99, (B, ACT)), jnp.float32),
+    return {"observations": jnp.asarray(rng.normal(size=(B, obs_dim)), jnp.float32),
+            "actions": jnp.asarray(rng.uniform(-0.99, 0.99, (B, act_dim)), jnp.float32),
             "rewards": jnp.asarray(rng.normal(size=B), jnp.float32),
             "masks": jnp.asarray(rng.integers(0, 2, B), jnp.float32),
-            "next_observations": jnp.asarray(rng.normal(size=(B, OBS)), jnp.float32)}
+            "next_observations": jnp.asarray(rng.normal(size=(B, obs_dim)), jnp.float32)}
 
 
 def leaves(tree):
@@ -134,3 +134,18 @@ def test_qdot_alpha_controls_the_transport():
         dist[alpha] = float(m["transport_dist"])
     assert dist[1e4] < 0.02
     assert dist[0.1] > 3 * dist[1e4]
+
+
+#: (observation, action) sizes of the supported tasks: halfcheetah/walker2d, antmaze, kitchen. Their
+#: first layers (17 to 68 inputs) are wide enough for bf16, unlike hopper's (11, 14).
+TASK_SHAPES = [(17, 6), (29, 8), (59, 9)]
+
+
+@pytest.mark.parametrize("variant,shape", [("iql-bf16", s) for s in TASK_SHAPES] + [("qdot-icnn-bf16", (17, 6))])
+def test_bf16_update_runs_at_every_task_shape(variant, shape):
+    """A compiled bf16 update executes at the tasks' shapes. Regression: a transpose of a matrix with
+    fewer than two column blocks was folded into its product, and XLA's CPU runtime refused the
+    resulting bf16 product (UNIMPLEMENTED: DotThunk BF16 x BF16 = F32) on halfcheetah shapes."""
+    algo, agent = make(variant, obs_dim=shape[0], act_dim=shape[1])
+    agent, metrics = jax.jit(algo.update)(agent, batch(obs_dim=shape[0], act_dim=shape[1]))
+    assert all(np.isfinite(float(v)) for v in jax.tree_util.tree_leaves(metrics))

@@ -32,12 +32,15 @@ def test_narrow_products_stay_fp32():
     np.testing.assert_array_equal(np.asarray(bf16_matmul(x, w)), np.asarray(x @ w))
 
 
+def _vjp_case(seed, batch, inner, outer):
+    """Random x (batch, inner), w (inner, outer), cotangent g, and bf16_matmul's (dx, dw) for them."""
+    rng = np.random.default_rng(seed)
+    x, w, g = (jnp.asarray(rng.normal(size=s), jnp.float32) for s in ((batch, inner), (inner, outer), (batch, outer)))
+    return x, w, g, *jax.vjp(bf16_matmul, x, w)[1](g)
+
+
 def test_gradients_follow_the_rule():
-    rng = np.random.default_rng(2)
-    x = jnp.asarray(rng.normal(size=(8, 32)), jnp.float32)
-    w = jnp.asarray(rng.normal(size=(32, 24)), jnp.float32)
-    g = jnp.asarray(rng.normal(size=(8, 24)), jnp.float32)
-    dx, dw = jax.vjp(bf16_matmul, x, w)[1](g)
+    x, w, g, dx, dw = _vjp_case(2, 8, 32, 24)
     np.testing.assert_allclose(np.asarray(dx), _round(g) @ _round(w).T, rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(np.asarray(dw), _round(x).T @ _round(g), rtol=1e-5, atol=1e-5)
     # the rule differs from fp32 gradients by rounding only
@@ -45,11 +48,7 @@ def test_gradients_follow_the_rule():
 
 
 def test_narrow_gradients_are_fp32_products():
-    rng = np.random.default_rng(4)
-    x = jnp.asarray(rng.normal(size=(8, 32)), jnp.float32)
-    w = jnp.asarray(rng.normal(size=(32, 3)), jnp.float32)
-    g = jnp.asarray(rng.normal(size=(8, 3)), jnp.float32)
-    dx, dw = jax.vjp(bf16_matmul, x, w)[1](g)
+    x, w, g, dx, dw = _vjp_case(4, 8, 32, 3)
     np.testing.assert_allclose(np.asarray(dx), np.asarray(g) @ np.asarray(w).T, rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(np.asarray(dw), np.asarray(x).T @ np.asarray(g), rtol=1e-6, atol=1e-6)
 
@@ -97,31 +96,3 @@ def test_bf16_potential_stays_convex_and_close_to_fp32():
     diff = np.abs(np.asarray(t_bf(a)) - np.asarray(transport(f32.apply, params, s, a)))
     assert 0 < diff.max() < 0.05
 
-
-#: (observation, action) sizes of the supported tasks: halfcheetah/walker2d, antmaze, kitchen. Their
-#: first layers (17 to 68 inputs) are wide enough for bf16, unlike hopper's (11, 14).
-TASK_SHAPES = [(17, 6), (29, 8), (59, 9)]
-
-
-@pytest.mark.parametrize("algo_name,shape", [("iql", s) for s in TASK_SHAPES] + [("qdot", (17, 6))])
-def test_bf16_update_runs_at_every_task_shape(algo_name, shape):
-    """A compiled bf16 update executes at the tasks' shapes. Regression: a transpose of a matrix with
-    fewer than two column blocks was folded into its product, and XLA's CPU runtime refused the
-    resulting bf16 product (UNIMPLEMENTED: DotThunk BF16 x BF16 = F32) on halfcheetah shapes."""
-    import dataclasses
-
-    from qdot import agents
-    from qdot.training import loop
-
-    algo = agents.get(algo_name)
-    obs_dim, act_dim = shape
-    cfg = dataclasses.replace(algo.Config(), matmul_dtype="bfloat16")
-    agent = algo.create(cfg, obs_dim, act_dim, 0, 100)
-    rng = np.random.default_rng(7)
-    n = 512
-    data = {"observations": rng.normal(size=(n, obs_dim)), "actions": rng.uniform(-1, 1, (n, act_dim)),
-            "rewards": rng.normal(size=n), "masks": np.ones(n), "next_observations": rng.normal(size=(n, obs_dim))}
-    data = {k: jnp.asarray(v, jnp.float32) for k, v in data.items()}
-    batch = loop.sample_batch(data, jax.random.PRNGKey(0), 256)
-    agent, metrics = jax.jit(algo.update)(agent, batch)
-    assert all(np.isfinite(float(v)) for v in jax.tree_util.tree_leaves(metrics))

@@ -109,7 +109,6 @@ def _bwd(res, g):
 bf16_matmul.defvjp(_fwd, _bwd)
 
 
-
 def matmul(x: jnp.ndarray, w: jnp.ndarray, dtype: MatmulDtype = "float32") -> jnp.ndarray:
     """x @ w at the requested precision (``float32``: the plain product)."""
     if dtype == "float32":
