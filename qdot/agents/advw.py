@@ -18,6 +18,7 @@ AdvW here has none.
 from __future__ import annotations
 
 import dataclasses
+from typing import Optional
 
 import jax
 import jax.numpy as jnp
@@ -44,8 +45,12 @@ class AdvWConfig(common.ValueLearningConfig):
     """Discriminator steps per policy step (BRAC: 3)."""
     gp_weight: float = 5.0
     """Weight of the one-sided gradient penalty (BRAC: 5)."""
-    warmup_steps: int = 20_000
-    """Initial steps in which the policy only minimises the divergence (BRAC: 20k)."""
+    warmup_steps: Optional[int] = None
+    """Initial steps in which the policy only minimises the divergence. ``None`` (default):
+    ``warmup_fraction`` of the run's steps, resolved when the run starts and recorded in
+    ``config.json``."""
+    warmup_fraction: float = 0.02
+    """Warm-up as a share of the run when ``warmup_steps`` is not given (BRAC: 20k of 1M = 2%)."""
 
 
 PRESETS = {"locomotion": dict(expectile=0.7, alpha=3.0), "antmaze": dict(expectile=0.9, alpha=1.0),
@@ -64,7 +69,16 @@ class AdvWAgent(struct.PyTreeNode):
     config: AdvWConfig = struct.field(pytree_node=False)
 
 
+def resolve_config(config: AdvWConfig, total_steps: int) -> AdvWConfig:
+    """Fix the warm-up length of a run of ``total_steps``: ``warmup_fraction * total_steps`` unless
+    ``warmup_steps`` is given (20,000 at the paper's 1M steps, 2,000 at 100k)."""
+    if config.warmup_steps is not None:
+        return config
+    return dataclasses.replace(config, warmup_steps=int(round(config.warmup_fraction * total_steps)))
+
+
 def create(config: AdvWConfig, obs_dim: int, act_dim: int, seed: int, total_steps: int) -> AdvWAgent:
+    config = resolve_config(config, total_steps)
     if config.matmul_dtype != "float32":
         raise ValueError("AdvW: matmul_dtype other than float32 is not implemented (IQL and Q-DOT have it)")
     rng, k1, k2, k3, k4 = jax.random.split(jax.random.PRNGKey(seed), 5)

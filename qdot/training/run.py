@@ -46,6 +46,12 @@ def preset_config(algo_name: str, domain: str, **overrides):
     return dataclasses.replace(algo.Config(), **{**algo.PRESETS.get(domain, {}), **overrides})
 
 
+def resolve_agent_config(algo_name: str, config, total_steps: int):
+    """Settings that depend on the run's length (AdvW's warm-up), fixed before config.json is written."""
+    algo = agents.get(algo_name)
+    return algo.resolve_config(config, total_steps) if hasattr(algo, "resolve_config") else config
+
+
 def _tuples(d: dict) -> dict:
     return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
 
@@ -194,7 +200,8 @@ def train_seeds(run: RunConfig, seeds: list[int], agent_config=None, resume: boo
         raise ValueError(f"steps_per_call ({run.steps_per_call}) must divide eval_interval ({run.eval_interval})")
     if dataset.env_id is None:
         raise DataError(f"{dataset.path}: no evaluation environment is known for this file; pass --env-id")
-    agent_config = agent_config or preset_config(run.algo, dataset.domain)
+    agent_config = resolve_agent_config(run.algo, agent_config or preset_config(run.algo, dataset.domain),
+                                        run.steps)
     workdirs = [_prepare_workdir(r, agent_config, dataset, resume, command) for r in runs]
 
     algo = agents.get(run.algo)

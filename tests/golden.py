@@ -1,0 +1,98 @@
+"""Golden hashes: every agent's parameters after a fixed number of updates, and the bytes of small
+generated datasets. Run single-threaded (the layout of the sweeps), in a fresh process.
+
+    python tests/golden.py            # print the current hashes as JSON
+    python tests/golden.py --update   # rewrite tests/golden.json (only when a change is meant to
+                                      # alter the computation; say so in the commit message)
+
+``tests/test_golden.py`` compares the current hashes with ``tests/golden.json``: a refactor that
+changes a single bit of any agent's parameters, or of a generated dataset, fails it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+
+GOLDEN = Path(__file__).with_name("golden.json")
+UPDATES, BATCH, OBS, ACT, ROWS = 200, 64, 11, 3, 2048
+#: Agent variants hashed: the paper configurations at small widths, so that the check is fast.
+VARIANTS = {
+    "qdot": ("qdot", dict(hidden_dims=(64, 64), psi_hidden_dims=(64, 64))),
+    "qdot-picnn": ("qdot", dict(hidden_dims=(64, 64), psi="picnn", psi_hidden_dims=(64, 64))),
+    "iql": ("iql", dict(hidden_dims=(64, 64))),
+    "advw": ("advw", dict(hidden_dims=(64, 64), disc_hidden_dims=(64, 64), warmup_steps=50)),
+    "bc": ("bc", dict(hidden_dims=(64, 64))),
+    "pbc": ("pbc", dict(hidden_dims=(64, 64))),
+    "td3bc": ("td3bc", dict(hidden_dims=(64, 64))),
+}
+DATASETS = ("hopper-random-v5", "hopper-medium-v5")
+DATASET_SIZE = 2000
+
+
+def _digest(arrays) -> str:
+    import numpy as np
+
+    h = hashlib.sha256()
+    for x in arrays:
+        x = np.ascontiguousarray(np.asarray(x))
+        h.update(str((x.dtype, x.shape)).encode())
+        h.update(x.tobytes())
+    return h.hexdigest()
+
+
+def agent_hashes() -> dict:
+    import jax
+    import numpy as np
+
+    from qdot import agents
+    from qdot.data.transitions import Transitions
+    from qdot.training import loop
+
+    rng = np.random.default_rng(0)
+    t = Transitions(observations=rng.normal(size=(ROWS, OBS)).astype(np.float32),
+                    actions=rng.uniform(-0.99, 0.99, (ROWS, ACT)).astype(np.float32),
+                    rewards=rng.normal(size=ROWS).astype(np.float32),
+                    masks=(rng.uniform(size=ROWS) > 0.05).astype(np.float32),
+                    next_observations=rng.normal(size=(ROWS, OBS)).astype(np.float32),
+                    dones_float=np.zeros(ROWS, np.float32))
+    data = loop.to_device(t)
+    out = {}
+    for name, (algo_name, extra) in VARIANTS.items():
+        algo = agents.get(algo_name)
+        cfg = dataclasses.replace(algo.Config(), **extra)
+        agent = algo.create(cfg, OBS, ACT, 0, UPDATES)
+        if hasattr(algo, "fit_data"):
+            agent = algo.fit_data(agent, t)
+        agent, _, _ = loop.make_train_chunk(algo.update, UPDATES, BATCH)(agent, data, jax.random.PRNGKey(1))
+        out[name] = _digest(jax.tree_util.tree_leaves(agent))
+    return out
+
+
+def dataset_hashes() -> dict:
+    from qdot.data import generate
+
+    out = {}
+    with tempfile.TemporaryDirectory() as d:
+        for ds in DATASETS:
+            path = generate.make_dataset(ds, d, size=DATASET_SIZE)
+            out[ds] = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    return out
+
+
+def current() -> dict:
+    return {"agents": agent_hashes(), "datasets": dataset_hashes()}
+
+
+if __name__ == "__main__":
+    hashes = current()
+    if "--update" in sys.argv:
+        GOLDEN.write_text(json.dumps(hashes, indent=2) + "\n")
+    print(json.dumps(hashes, indent=2))
