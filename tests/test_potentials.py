@@ -100,18 +100,48 @@ def _gaussian_w2(m1, c1, m2, c2):
     return float(np.sum((m1 - m2) ** 2) + np.trace(c1 + c2 - 2 * np.real(cross)))
 
 
+def gaussian_optimal_map(m1, c1, m2, c2):
+    """Brenier's map between N(m1, C1) and N(m2, C2): T(x) = m2 + A (x - m1) with
+    A = C1^{-1/2} (C1^{1/2} C2 C1^{1/2})^{1/2} C1^{-1/2} (symmetric positive definite)."""
+    r1 = np.real(scipy.linalg.sqrtm(c1))
+    r1_inv = np.linalg.inv(r1)
+    a = r1_inv @ np.real(scipy.linalg.sqrtm(r1 @ c2 @ r1)) @ r1_inv
+    return lambda x: m2 + (x - m1) @ a.T
+
+
+GAUSS = dict(m1=np.array([0.0, 0.0]), m2=np.array([0.5, -0.3]),
+             c1=np.array([[0.30, 0.05], [0.05, 0.15]]), c2=np.array([[0.10, -0.04], [-0.04, 0.25]]))
+
+
+def test_closed_form_map_is_the_optimal_one():
+    """The reference itself: it pushes N(m1, C1) onto N(m2, C2), it beats the Cholesky map (which
+    also reaches the target, but is not a gradient of a convex function), and its cost is W_2^2."""
+    g = GAUSS
+    x = g["m1"] + np.random.default_rng(1).standard_normal((200_000, 2)) @ np.linalg.cholesky(g["c1"]).T
+    tx = gaussian_optimal_map(**g)(x)
+    np.testing.assert_allclose(np.cov(tx.T), g["c2"], atol=3e-3)
+    cholesky = g["m2"] + (x - g["m1"]) @ (np.linalg.cholesky(g["c2"]) @ np.linalg.inv(np.linalg.cholesky(g["c1"]))).T
+    np.testing.assert_allclose(np.cov(cholesky.T), g["c2"], atol=3e-3)
+    w2 = _gaussian_w2(g["m1"], g["c1"], g["m2"], g["c2"])
+    assert np.mean(np.sum((x - tx) ** 2, -1)) == pytest.approx(w2, rel=1e-2)
+    assert np.mean(np.sum((x - cholesky) ** 2, -1)) > w2 * 1.05
+    assert np.mean(np.sum((tx - cholesky) ** 2, -1)) == pytest.approx(0.0237, abs=1e-3)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", KINDS)
 def test_fitted_map_matches_gaussian_closed_form(kind):
     """Fit psi so that T # N(m1, C1) = N(m2, C2), matching only the distributions (a Sinkhorn
-    divergence between samples): Brenier then makes E||a - T(a)||^2 the closed-form W_2^2."""
+    divergence between samples). Brenier's theorem makes the fitted gradient map the unique
+    optimal one, so it must agree with the closed form point by point: mean squared error below
+    0.01, where the Cholesky map (which reaches the same target but is not optimal) is 0.024 away;
+    and the covariance of T(x) is C2."""
     from ott.geometry import pointcloud
     from ott.tools import sinkhorn_divergence
 
+    g = GAUSS
     rng = np.random.default_rng(0)
-    m1, m2 = np.array([0.0, 0.0]), np.array([0.5, -0.3])
-    c1 = np.array([[0.30, 0.05], [0.05, 0.15]])
-    c2 = np.array([[0.10, -0.04], [-0.04, 0.25]])
-    l1, l2 = np.linalg.cholesky(c1), np.linalg.cholesky(c2)
+    l1, l2 = np.linalg.cholesky(g["c1"]), np.linalg.cholesky(g["c2"])
     net = make_potential(kind, (64, 64))
     s = jnp.zeros((256, 1))
     params = identity_init(net.init(jax.random.PRNGKey(0), s, jnp.zeros((256, 2))))
@@ -125,20 +155,22 @@ def test_fitted_map_matches_gaussian_closed_form(kind):
 
     @jax.jit
     def step(p, o, x, y):
-        val, g = jax.value_and_grad(loss)(p, x, y)
-        upd, o = opt.update(g, o, p)
+        val, grad = jax.value_and_grad(loss)(p, x, y)
+        upd, o = opt.update(grad, o, p)
         return optax.apply_updates(p, upd), o, val
 
     for i in range(400):
-        x = jnp.asarray(m1 + rng.standard_normal((256, 2)) @ l1.T, jnp.float32)
-        y = jnp.asarray(m2 + rng.standard_normal((256, 2)) @ l2.T, jnp.float32)
+        x = jnp.asarray(g["m1"] + rng.standard_normal((256, 2)) @ l1.T, jnp.float32)
+        y = jnp.asarray(g["m2"] + rng.standard_normal((256, 2)) @ l2.T, jnp.float32)
         params, opt_state, _ = step(params, opt_state, x, y)
-    x = jnp.asarray(m1 + rng.standard_normal((20000, 2)) @ l1.T, jnp.float32)
-    tx = np.asarray(transport(net.apply, params, jnp.zeros((20000, 1)), x))
-    learned = float(np.mean(np.sum((np.asarray(x) - tx) ** 2, -1)))
-    expected = _gaussian_w2(m1, c1, m2, c2)
-    np.testing.assert_allclose(tx.mean(0), m2, atol=0.06)  # it really maps onto the target
-    assert learned == pytest.approx(expected, rel=0.15), (learned, expected)
+    x = np.asarray(g["m1"] + rng.standard_normal((20000, 2)) @ l1.T, np.float32)
+    tx = np.asarray(transport(net.apply, params, jnp.zeros((20000, 1)), jnp.asarray(x)))
+    mse = float(np.mean(np.sum((tx - gaussian_optimal_map(**g)(x)) ** 2, -1)))
+    assert mse < 0.01, mse
+    np.testing.assert_allclose(np.cov(tx.T), g["c2"], atol=0.04)  # picnn: 0.033 off at worst
+    np.testing.assert_allclose(tx.mean(0), g["m2"], atol=0.05)
+    learned = float(np.mean(np.sum((x - tx) ** 2, -1)))
+    assert learned == pytest.approx(_gaussian_w2(g["m1"], g["c1"], g["m2"], g["c2"]), rel=0.1)
 
 
 def test_matmul_icnn_equals_otts_module():
