@@ -191,7 +191,14 @@ class TableArgs:
     runs: tyro.conf.Positional[tuple[str, ...]]
     """Run directories, or folders holding them."""
     out: str = "results/table"
-    """Output path without suffix: writes .md and .tex."""
+    """Output path without suffix: writes .md and .tex (and <out>_rliable.md/.json)."""
+    rliable: bool = True
+    """Also write rliable's IQM, mean, median, optimality gap (95% stratified-bootstrap CIs) and
+    P(Q-DOT > baseline) to <out>_rliable.md and <out>_rliable.json (needs qdot[experiments])."""
+    reps: int = 2000
+    """Bootstrap resamples of the rliable CIs."""
+    bootstrap_seed: int = 0
+    """Seed of the bootstrap."""
 
 
 def cmd_table(argv: list[str]) -> None:
@@ -201,12 +208,19 @@ def cmd_table(argv: list[str]) -> None:
     md, tex = write_table(a.runs, a.out)
     print(md.read_text())
     print(f"wrote {md} and {tex}")
+    if a.rliable:
+        from qdot.experiments.stats import write_rliable
+
+        smd, sjs = write_rliable(a.runs, a.out, a.reps, a.bootstrap_seed)
+        print(smd.read_text())
+        print(f"wrote {smd} and {sjs}")
 
 
 @dataclasses.dataclass
 class PlotArgs:
     kind: tyro.conf.Positional[str]
-    """transport (Q-DOT runs, one panel each), alpha (a sweep folder) or curves (runs, one panel per dataset)."""
+    """transport (Q-DOT runs, one panel each), alpha (a sweep folder), curves (runs, one panel per
+    dataset) or profile (rliable performance profiles over runs x datasets)."""
     runs: tyro.conf.Positional[tuple[str, ...]]
     """Run directories or folders holding them."""
     out: Optional[str] = None
@@ -227,8 +241,10 @@ def cmd_plot(argv: list[str]) -> None:
         path = plots.plot_alpha(a.runs, out)
     elif a.kind == "curves":
         path = plots.plot_curves(a.runs, out)
+    elif a.kind == "profile":
+        path = plots.plot_profile(a.runs, out)
     else:
-        raise DataError(f"qdot plot {a.kind}: unknown figure (expected transport, alpha or curves)")
+        raise DataError(f"qdot plot {a.kind}: unknown figure (expected transport, alpha, curves or profile)")
     print(f"wrote {path}")
 
 

@@ -117,3 +117,22 @@ def plot_curves(paths, out) -> Path:
         ax.title.set_fontsize(9)
         ax.legend(fontsize=6)
     return _save(plt, fig, out)
+
+
+def plot_profile(paths, out, reps: int = 2000, seed: int = 0) -> Path:
+    """rliable's score-distribution performance profiles (fraction of runs with normalised score / 100
+    above tau) with stratified-bootstrap 95% bands, one line per algorithm."""
+    from rliable import plot_utils
+
+    from qdot.experiments import stats
+    from qdot.experiments.table import ALGO_NAMES
+
+    taus, prof, cis = stats.performance_profiles(paths, reps, seed)
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    names = {ALGO_NAMES.get(a, a): a for a in prof}
+    plot_utils.plot_performance_profiles({n: prof[a] for n, a in names.items()}, taus,
+                                         performance_profile_cis={n: cis[a] for n, a in names.items()}, ax=ax,
+                                         xlabel="normalised score / 100 (tau)", ylabel="fraction of runs with score > tau")
+    ax.legend(fontsize=8)
+    return _save(plt, fig, out)

@@ -48,6 +48,9 @@ class RunConfig:
     """Override the Gymnasium environment that evaluates the dataset."""
     progress: bool = True
     """Show a progress bar with steps/s, the ETA and the latest score."""
+    log: str = "jsonl"
+    """Logging backends, comma-separated: jsonl (always on), tensorboard (<workdir>/tensorboard),
+    wandb (<workdir>/wandb, offline unless WANDB_MODE is set); see qdot/training/loggers.py."""
     preprocessing: Preprocessing = dataclasses.field(default_factory=Preprocessing)
     """Dataset preprocessing (D4RL qlearning_dataset and IQL defaults)."""
 

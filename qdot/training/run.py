@@ -34,7 +34,7 @@ from qdot import __version__, agents
 from qdot.data import generate, registry
 from qdot.data.loader import Dataset, load_dataset
 from qdot.data.transitions import DataError, Preprocessing
-from qdot.training import checkpoint, evaluation, loop
+from qdot.training import checkpoint, evaluation, loggers, loop
 from qdot.training.config import RunConfig
 
 #: Offset folded into the seed for the minibatch-sampling key (separate from init keys).
@@ -219,6 +219,8 @@ def train_seeds(run: RunConfig, seeds: list[int], agent_config=None, resume: boo
         for name in ("metrics.jsonl", "evaluations.jsonl"):
             _truncate_jsonl(w / name, step)
 
+    logs = [loggers.open_loggers(r.log, w, step, json.loads((w / "config.json").read_text()))
+            for r, w in zip(runs, workdirs)]
     group = loop.SeedGroup(algo, seed_layout, len(runs))
     data = loop.to_device(transitions)
     agents_, keys = group.pack([st["agent"] for st in states], [st["key"] for st in states])
@@ -234,15 +236,17 @@ def train_seeds(run: RunConfig, seeds: list[int], agent_config=None, resume: boo
             dt = time.perf_counter() - t0
             step += n
             train_time, trained = train_time + dt, trained + n
-            for w, m in zip(workdirs, per_seed):
-                _append(w / "metrics.jsonl", {"step": step, **m, "updates_per_s": n / dt})
+            for lg, m in zip(logs, per_seed):
+                lg.log_metrics({"step": step, **m, "updates_per_s": n / dt})
             if step % run.eval_interval == 0 or step == run.steps:
                 t0 = time.perf_counter()
-                last_score = _evaluate_and_checkpoint(group, agents_, keys, runs, workdirs, dataset, step)
+                last_score = _evaluate_and_checkpoint(group, agents_, keys, runs, workdirs, dataset, step, logs)
                 eval_time += time.perf_counter() - t0
             progress.update(step, n / dt, last_score)
     finally:
         progress.close()
+        for lg in logs:
+            lg.close()
 
     finals = []
     for r, w in zip(runs, workdirs):
@@ -262,7 +266,7 @@ def train_seeds(run: RunConfig, seeds: list[int], agent_config=None, resume: boo
     return finals
 
 
-def _evaluate_and_checkpoint(group, agents_, keys, runs, workdirs, dataset: Dataset, step: int):
+def _evaluate_and_checkpoint(group, agents_, keys, runs, workdirs, dataset: Dataset, step: int, logs):
     """All seeds' evaluation episodes in lockstep (one batched policy call per time step), then
     one atomic checkpoint per seed. Returns the mean normalised score (for the progress bar)."""
     episodes = runs[0].eval_episodes
@@ -279,7 +283,7 @@ def _evaluate_and_checkpoint(group, agents_, keys, runs, workdirs, dataset: Data
         record = {"step": step, "return": float(returns[i].mean()), "returns": returns[i].tolist(),
                   "normalized_score": None if norm is None else float(norm.mean()),
                   "normalized_scores": None if norm is None else norm.tolist()}
-        _append(workdirs[i] / "evaluations.jsonl", record)
+        logs[i].log_evaluation(record)
         checkpoint.save(workdirs[i], {"agent": agent, "key": key, "step": np.int64(step)})
         scores.append(record["normalized_score"])
     return None if None in scores else float(np.mean(scores))
