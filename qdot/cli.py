@@ -129,6 +129,10 @@ class MakeArgs:
     """Data folder (default: $QDOT_DATA_DIR, else ~/.qdot/data)."""
     force: bool = False
     """Remake the file even if it exists."""
+    format: str = "d4rl"
+    """d4rl (one HDF5 file in D4RL's layout) or minari (a native Minari dataset qdot/<env>/<kind>-v0
+    under $MINARI_DATASETS_PATH, else <data_dir>/minari; train on it by that id). minari-arrow: the
+    same in Minari's Arrow data format (needs pyarrow)."""
 
 
 @dataclasses.dataclass
@@ -148,7 +152,13 @@ def cmd_data(argv: list[str]) -> None:
     sub, rest = argv[0], argv[1:]
     if sub == "make":
         a = tyro.cli(MakeArgs, args=rest, prog="qdot data make")
-        print(generate.make_dataset(a.dataset, a.data_dir, seed=a.seed, size=a.size, force=a.force))
+        if a.format not in ("d4rl", "minari", "minari-arrow"):
+            raise DataError(f"--format {a.format!r}: expected d4rl, minari or minari-arrow")
+        if a.format == "d4rl":
+            print(generate.make_dataset(a.dataset, a.data_dir, seed=a.seed, size=a.size, force=a.force))
+        else:
+            print(generate.make_minari_dataset(a.dataset, a.data_dir, seed=a.seed, size=a.size, force=a.force,
+                                               data_format="arrow" if a.format == "minari-arrow" else "hdf5"))
     elif sub == "info":
         a = tyro.cli(InfoArgs, args=rest, prog="qdot data info")
         print(format_info(dataset_info(a.dataset, a.data_dir)))

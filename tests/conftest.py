@@ -1,6 +1,5 @@
-"""Shared fixtures: datasets written by the tests in the exact D4RL and Minari formats."""
+"""Shared fixtures: datasets written by the tests in the exact D4RL layout and by the minari package."""
 
-import json
 from pathlib import Path
 
 import h5py
@@ -53,32 +52,35 @@ def write_d4rl(path: Path, n: int = 400, obs_dim: int = HOPPER_OBS, act_dim: int
 
 
 def write_minari(root: Path, episodes=(30, 25, 40), obs_dim=HOPPER_OBS, act_dim=HOPPER_ACT,
-                 env_id="Hopper-v5", ref=(-20.0, 3000.0), seed=0):
-    """A Minari dataset directory: one group per episode, observations of length T+1."""
+                 env_id="Hopper-v5", ref=(-20.0, 3000.0), seed=0, data_format="hdf5"):
+    """A Minari dataset directory written by the ``minari`` package itself (its storage API, so that
+    the values are known): one episode per entry of ``episodes``, observations of length T+1."""
+    import gymnasium as gym
+    from minari.data_collector import EpisodeBuffer
+    from minari.dataset.minari_storage import MinariStorage
+
     rng = np.random.default_rng(seed)
     data_dir = root / "data"
     data_dir.mkdir(parents=True, exist_ok=True)
-    eps = []
-    with h5py.File(data_dir / "main_data.hdf5", "w") as f:
-        for i, T in enumerate(episodes):
-            g = f.create_group(f"episode_{i}")
-            g.attrs["id"] = i
-            term = np.zeros(T, bool)
-            trunc = np.zeros(T, bool)
-            (term if i % 2 == 0 else trunc)[-1] = True
-            ep = {"observations": rng.normal(size=(T + 1, obs_dim)).astype(np.float32),
-                  "actions": rng.uniform(-1, 1, (T, act_dim)).astype(np.float32),
-                  "rewards": rng.uniform(0, 1, T).astype(np.float32),
-                  "terminations": term, "truncations": trunc}
-            for k, v in ep.items():
-                g.create_dataset(k, data=v)
-            eps.append(ep)
-    meta = {"dataset_id": "mujoco/hopper/test-v0", "total_episodes": len(episodes),
-            "total_steps": int(sum(episodes)), "minari_version": "0.5.4",
-            "env_spec": json.dumps({"id": env_id, "entry_point": "gymnasium.envs.mujoco:HopperEnv",
-                                    "max_episode_steps": 1000}),
-            "ref_min_score": ref[0], "ref_max_score": ref[1]}
-    (data_dir / "metadata.json").write_text(json.dumps(meta))
+    eps, buffers = [], []
+    for i, T in enumerate(episodes):
+        term = np.zeros(T, bool)
+        trunc = np.zeros(T, bool)
+        (term if i % 2 == 0 else trunc)[-1] = True
+        ep = {"observations": rng.normal(size=(T + 1, obs_dim)).astype(np.float32),
+              "actions": rng.uniform(-1, 1, (T, act_dim)).astype(np.float32),
+              "rewards": rng.uniform(0, 1, T).astype(np.float32),
+              "terminations": term, "truncations": trunc}
+        eps.append(ep)
+        buffers.append(EpisodeBuffer(id=i, observations=ep["observations"], actions=ep["actions"],
+                                     rewards=ep["rewards"], terminations=term, truncations=trunc))
+    box = lambda n: gym.spaces.Box(-np.inf, np.inf, (n,), np.float32)  # noqa: E731
+    storage = MinariStorage.new(data_dir, observation_space=box(obs_dim),
+                                action_space=gym.spaces.Box(-1.0, 1.0, (act_dim,), np.float32),
+                                env_spec=gym.spec(env_id), data_format=data_format)
+    storage.update_metadata({"dataset_id": "mujoco/hopper/test-v0", "minari_version": "0.5.4",
+                             "ref_min_score": ref[0], "ref_max_score": ref[1]})
+    storage.update_episodes(buffers)
     return eps
 
 

@@ -209,3 +209,59 @@ def make_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[i
     }
     write_d4rl_file(path, arrays, attrs)
     return path
+
+
+def d4rl_arrays_to_episodes(arrays: dict) -> list:
+    """D4RL-layout rows -> Minari ``EpisodeBuffer``s: an episode ends at a terminal or a time-out; its
+    observations are the rows' observations plus the last row's next observation (T+1)."""
+    from minari.data_collector import EpisodeBuffer
+
+    ends = np.flatnonzero(np.logical_or(arrays["terminals"], arrays["timeouts"]))
+    if len(ends) == 0 or ends[-1] != len(arrays["rewards"]) - 1:
+        ends = np.append(ends, len(arrays["rewards"]) - 1)
+    out, start = [], 0
+    for k, end in enumerate(ends):
+        rows = slice(start, end + 1)
+        obs = np.concatenate([arrays["observations"][rows], arrays["next_observations"][end:end + 1]])
+        out.append(EpisodeBuffer(id=k, observations=obs, actions=arrays["actions"][rows],
+                                 rewards=arrays["rewards"][rows], terminations=arrays["terminals"][rows],
+                                 truncations=arrays["timeouts"][rows]))
+        start = end + 1
+    return out
+
+
+def make_minari_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[int] = None,
+                        force: bool = False, policy_root: Path = policies.POLICY_ROOT,
+                        data_format: str = "hdf5") -> Path:
+    """``qdot data make ID --format minari``: the generated dataset ``ID`` (made, or taken from its
+    cached D4RL-layout file) written by the ``minari`` package as ``qdot/<env>/<kind>-v0`` (size and
+    seed suffixes as for the HDF5 file, e.g. ``qdot/hopper/random-n5000-v0``) under
+    :func:`registry.minari_write_root`, with the reference returns as ``ref_min_score`` /
+    ``ref_max_score`` and the generation facts in its metadata. Train on it by that id."""
+    import shutil
+
+    from qdot.data import minari as minari_io
+
+    h5 = make_dataset(dataset_id, data_dir, seed, size, force, policy_root)
+    with h5py.File(h5, "r") as f:
+        arrays = {k: f[k][()] for k in ("observations", "actions", "next_observations", "rewards",
+                                        "terminals", "timeouts")}
+        attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+    base = registry.minari_generated_id(dataset_id)
+    suffix = h5.stem[len(dataset_id):]  # "", "-n5000", "-seed1", ...
+    minari_id = base if not suffix else base.replace("-v0", f"{suffix}-v0")
+    root = registry.minari_write_root(data_dir)
+    path = root / minari_id
+    if path.exists():
+        if not force:
+            return path
+        shutil.rmtree(path)
+    extra = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in attrs.items()
+             if k not in ("ref_min_score", "ref_max_score", "env_id")}
+    extra = {f"qdot_{k}": v for k, v in extra.items() if isinstance(v, (str, int, float, bool))}
+    extra["algorithm_name"] = str(attrs.get("behaviour_policy", "qdot"))
+    minari_io.write_dataset(minari_id, d4rl_arrays_to_episodes(arrays), attrs["env_id"],
+                            attrs["ref_min_score"], attrs["ref_max_score"], root, data_format,
+                            description=f"qdot's {dataset_id} (D4RL's recipe on {attrs['env_id']}), "
+                                        f"converted from {h5.name}", extra_metadata=extra)
+    return path

@@ -43,17 +43,12 @@ class Dataset:
 
 
 def env_spaces(env_id: str) -> tuple[int, int]:
-    """(observation size, action size) of a Gymnasium task."""
-    import gymnasium as gym
+    """(flat observation size, action size) of the evaluation environment, as qdot builds it
+    (:func:`qdot.envs.make_env`: Gymnasium-Robotics on demand, Dict observations flattened, qdot's
+    D4RL AntMaze / Kitchen layouts)."""
+    from qdot import envs
 
-    try:
-        env = gym.make(env_id)
-    except Exception as err:  # gymnasium raises several types for unknown or uninstalled envs
-        raise DataError(f"environment '{env_id}' cannot be created: {err}") from None
-    try:
-        return int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape))
-    finally:
-        env.close()
+    return envs.space_sizes(env_id)
 
 
 def check_env_match(t: Transitions, env_id: str, source: str) -> None:

@@ -7,8 +7,14 @@ and its domain preset.
 * Generated ids (``hopper-medium-v5``, made by ``qdot data make``) map to
   ``<data_dir>/generated/<id>.hdf5`` and are evaluated on Gymnasium's ``-v5`` tasks. Their reference
   returns are measured by qdot and stored in the file.
-* Minari ids (``mujoco/hopper/medium-v0``) map to ``<minari_root>/<id>/data``; the environment and
-  reference scores come from the dataset's ``metadata.json``.
+* AntMaze and Kitchen D4RL files are evaluated on Gymnasium-Robotics through qdot's own ids
+  (:mod:`qdot.envs`): ``qdot/AntMaze_{UMaze,Medium,Large}_D4RL-v0`` (D4RL's 29-d observation and maze
+  frame, D4RL's evaluation goal) and ``qdot/FrankaKitchen_<tasks>_D4RL-v0`` (D4RL's 60-d observation,
+  the dataset's 4 tasks). AntMaze scores the success rate × 100, Kitchen tasks completed × 25.
+* Minari ids (``mujoco/hopper/medium-v0``, ``D4RL/antmaze/umaze-v1``, ``qdot/hopper/random-v0``) map to
+  ``<minari_root>/<id>``, else ``<data_dir>/minari/<id>`` (where ``qdot data make --format minari``
+  writes when ``$MINARI_DATASETS_PATH`` is unset); the environment, its episode limit and the reference
+  scores come from the dataset's ``metadata.json``.
 
 ``data_dir`` is ``--data-dir``, else ``$QDOT_DATA_DIR``, else ``~/.qdot/data``.
 """
@@ -36,15 +42,25 @@ D4RL_REF = {
     "antmaze": (0.0, 1.0),
     "kitchen": (0.0, 4.0),
 }
+#: D4RL antmaze-<kind>-v2 -> (qdot's evaluation env in D4RL's layout and frame, episode limit).
+#: play and diverse share a maze and an evaluation goal (D4RL evaluates both on the *_TEST maps).
 ANTMAZE_ENVS = {
-    "umaze": ("AntMaze_UMaze-v4", 700),
-    "umaze-diverse": ("AntMaze_UMaze-v4", 700),
-    "medium-play": ("AntMaze_Medium-v4", 1000),
-    "medium-diverse": ("AntMaze_Medium_Diverse_GR-v4", 1000),
-    "large-play": ("AntMaze_Large-v4", 1000),
-    "large-diverse": ("AntMaze_Large_Diverse_GR-v4", 1000),
+    "umaze": ("qdot/AntMaze_UMaze_D4RL-v0", 700),
+    "umaze-diverse": ("qdot/AntMaze_UMaze_D4RL-v0", 700),
+    "medium-play": ("qdot/AntMaze_Medium_D4RL-v0", 1000),
+    "medium-diverse": ("qdot/AntMaze_Medium_D4RL-v0", 1000),
+    "large-play": ("qdot/AntMaze_Large_D4RL-v0", 1000),
+    "large-diverse": ("qdot/AntMaze_Large_D4RL-v0", 1000),
 }
 KITCHEN_KINDS = ("complete", "partial", "mixed")
+#: D4RL kitchen-<kind>-v0 -> qdot's evaluation env (D4RL's 60-d layout and the kind's 4 tasks:
+#: complete/partial microwave, kettle, light switch, slide cabinet; mixed microwave, kettle,
+#: bottom burner, light switch).
+KITCHEN_ENVS = {
+    "complete": "qdot/FrankaKitchen_MicrowaveKettleLightSlider_D4RL-v0",
+    "partial": "qdot/FrankaKitchen_MicrowaveKettleLightSlider_D4RL-v0",
+    "mixed": "qdot/FrankaKitchen_MicrowaveKettleBottomBurnerLight_D4RL-v0",
+}
 LOCOMOTION_EPISODE_STEPS = 1000
 KITCHEN_EPISODE_STEPS = 280
 
@@ -60,7 +76,8 @@ class DatasetSpec:
     domain: str  # locomotion | antmaze | kitchen
     ref_min: Optional[float]
     ref_max: Optional[float]
-    max_episode_steps: int = LOCOMOTION_EPISODE_STEPS
+    max_episode_steps: Optional[int] = LOCOMOTION_EPISODE_STEPS
+    """Evaluation episode limit; None (Minari) keeps the environment's own (from the dataset's spec)."""
     generated: bool = False
 
 
@@ -72,6 +89,21 @@ def data_dir(override: Optional[str | Path] = None) -> Path:
 
 def minari_dir() -> Path:
     return Path(os.environ.get(MINARI_DIR_ENV, DEFAULT_MINARI_DIR)).expanduser()
+
+
+def minari_write_root(data_dir_override: Optional[str | Path] = None) -> Path:
+    """Where ``qdot data make --format minari`` writes: ``$MINARI_DATASETS_PATH`` when set (so that
+    ``minari.load_dataset`` finds the dataset too), else ``<data_dir>/minari``."""
+    if os.environ.get(MINARI_DIR_ENV):
+        return minari_dir()
+    return data_dir(data_dir_override) / "minari"
+
+
+def minari_generated_id(dataset_id: str) -> str:
+    """The Minari id of a generated dataset: ``hopper-random-v5`` -> ``qdot/hopper/random-v0``
+    (Minari ids are namespace/env/name-vN; the -v5 task is recorded in the dataset's env_spec)."""
+    env, rest = dataset_id.split("-", 1)
+    return f"qdot/{env}/{rest.rsplit('-v', 1)[0]}-v0"
 
 
 _LOCO_RE = re.compile(r"^(hopper|halfcheetah|walker2d)-(" + "|".join(LOCOMOTION_KINDS) + r")-v(\d+)$")
@@ -123,19 +155,22 @@ def resolve(id_or_path: str, data_dir_override: Optional[str | Path] = None) -> 
         lo, hi = D4RL_REF["antmaze"]
         return DatasetSpec(id_or_path, "d4rl", root / "d4rl" / f"{id_or_path}.hdf5", env_id,
                            "antmaze", lo, hi, max_episode_steps=steps)
-    if _KITCHEN_RE.match(id_or_path):
+    m = _KITCHEN_RE.match(id_or_path)
+    if m:
         lo, hi = D4RL_REF["kitchen"]
-        return DatasetSpec(id_or_path, "d4rl", root / "d4rl" / f"{id_or_path}.hdf5", "FrankaKitchen-v1",
+        return DatasetSpec(id_or_path, "d4rl", root / "d4rl" / f"{id_or_path}.hdf5", KITCHEN_ENVS[m.group(1)],
                            "kitchen", lo, hi, max_episode_steps=KITCHEN_EPISODE_STEPS)
     path = Path(id_or_path).expanduser()
     if path.suffix in (".hdf5", ".h5"):
         return DatasetSpec(path.stem, "d4rl", path, None, "locomotion", None, None)
     if path.is_dir():
-        return DatasetSpec(path.name, "minari", path, None, "locomotion", None, None)
+        return DatasetSpec(path.name, "minari", path, None, "locomotion", None, None, max_episode_steps=None)
     if "/" in id_or_path and not path.exists():
-        mpath = minari_dir() / id_or_path
-        if mpath.is_dir():
-            return DatasetSpec(id_or_path, "minari", mpath, None, "locomotion", None, None)
+        for mroot in (minari_dir(), root / "minari"):
+            mpath = mroot / id_or_path
+            if mpath.is_dir():
+                return DatasetSpec(id_or_path, "minari", mpath, None, "locomotion", None, None,
+                                   max_episode_steps=None)
     raise DataError(
         f"{id_or_path}: not a known dataset id, an .hdf5 file or a Minari dataset directory "
         f"(expected e.g. hopper-medium-v2, hopper-random-v5, path/to/file.hdf5, or a Minari id "
