@@ -95,6 +95,8 @@ def cmd_train(argv: list[str]) -> None:
 def _print_final(final: dict) -> None:
     score = final["normalized_score"]
     score_s = "n/a (no reference returns)" if score is None else f"{score:.1f}"
+    if score is not None and final.get("data_normalized_return") is not None:
+        score_s += f" (the data's own: {final['data_normalized_return']:.1f})"
     print(f"{final['algo']} on {final['dataset']} (seed {final['seed']}, {final['steps']} steps): "
           f"normalized score {score_s}, return {final['return']:.1f}")
 

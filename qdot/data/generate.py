@@ -53,8 +53,9 @@ def sac_policy(actor, params, seed: int) -> Policy:
     return lambda obs, i: np.asarray(sample(np.asarray(obs, np.float32), i))
 
 
-def rollout_steps(env, policy: Policy, n_steps: int, seed: int) -> dict[str, np.ndarray]:
-    """Exactly ``n_steps`` transitions; episode k is reset with ``seed + k``."""
+def rollout_steps(env, policy: Policy, n_steps: int, seed: int, progress=None) -> dict[str, np.ndarray]:
+    """Exactly ``n_steps`` transitions; episode k is reset with ``seed + k``; ``progress(done, total)``
+    (optional) is called every 1000 steps and at the end."""
     data = {k: [] for k in ("observations", "actions", "next_observations", "rewards", "terminals",
                             "timeouts", "infos/qpos", "infos/qvel")}
     episode = 0
@@ -69,6 +70,8 @@ def rollout_steps(env, policy: Policy, n_steps: int, seed: int) -> dict[str, np.
         data["terminals"].append(terminated); data["timeouts"].append(truncated and not terminated)
         data["infos/qpos"].append(qpos); data["infos/qvel"].append(qvel)
         obs = next_obs
+        if progress is not None and ((i + 1) % 1000 == 0 or i + 1 == n_steps):
+            progress(i + 1, n_steps)
         if terminated or truncated:
             episode += 1
             obs, _ = env.reset(seed=seed + episode)
@@ -135,12 +138,12 @@ def reference_returns(env_id: str, seed: int, policy_root: Path) -> dict:
             "ref_max_source": "D4RL v2 expert reference (provisional: qdot's expert is not shipped yet)"}
 
 
-def _collect(kind: str, env_id: str, size: int, seed: int, policy_root: Path) -> tuple[dict, dict]:
+def _collect(kind: str, env_id: str, size: int, seed: int, policy_root: Path, progress=None) -> tuple[dict, dict]:
     import gymnasium as gym
 
     env = gym.make(env_id)
     if kind == "random":
-        return close_last_episode(rollout_steps(env, uniform_policy(env, seed), size, seed)), {
+        return close_last_episode(rollout_steps(env, uniform_policy(env, seed), size, seed, progress)), {
             "behaviour_policy": "uniform random actions", "behaviour_policy_step": 0}
     meta = policies.shipped(env_id, policy_root)
     if meta is None:
@@ -148,18 +151,18 @@ def _collect(kind: str, env_id: str, size: int, seed: int, policy_root: Path) ->
     if kind in ("medium", "expert"):
         actor, params = policies.load_policy(env_id, kind, policy_root)
         s = seed + ROLLOUT_SEED_OFFSET[kind]
-        arrays = close_last_episode(rollout_steps(env, sac_policy(actor, params, s), size, s))
+        arrays = close_last_episode(rollout_steps(env, sac_policy(actor, params, s), size, s, progress))
         return arrays, {"behaviour_policy": f"SAC {kind} (stochastic)",
                         "behaviour_policy_step": meta[f"{kind}_step"]}
     if kind == "medium-replay":
         with np.load(policies.policy_dir(env_id, policy_root) / "replay_actions.npz") as z:
             actions = z["actions"]
-        arrays = rollout_steps(env, lambda obs, i: actions[i], len(actions), meta["replay_seed"])
+        arrays = rollout_steps(env, lambda obs, i: actions[i], len(actions), meta["replay_seed"], progress)
         return close_last_episode(arrays), {"behaviour_policy": "SAC replay buffer up to the medium snapshot",
                                             "behaviour_policy_step": meta["medium_step"]}
     if kind == "medium-expert":
-        med, _ = _collect("medium", env_id, size, seed, policy_root)
-        exp, _ = _collect("expert", env_id, size, seed, policy_root)
+        med, _ = _collect("medium", env_id, size, seed, policy_root, progress)
+        exp, _ = _collect("expert", env_id, size, seed, policy_root, progress)
         return {k: np.concatenate([med[k], exp[k]]) for k in med}, {
             "behaviour_policy": "SAC medium then SAC expert (stochastic)",
             "behaviour_policy_step": meta["expert_step"]}
@@ -167,8 +170,9 @@ def _collect(kind: str, env_id: str, size: int, seed: int, policy_root: Path) ->
 
 
 def make_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[int] = None,
-                 force: bool = False, policy_root: Path = policies.POLICY_ROOT) -> Path:
-    """Make a generated ``-v5`` dataset and return its path (cached: an existing file is kept)."""
+                 force: bool = False, policy_root: Path = policies.POLICY_ROOT, progress=None) -> Path:
+    """Make a generated ``-v5`` dataset and return its path (cached: an existing file is kept).
+    ``progress(done, total)``, if given, follows each environment rollout (it changes nothing written)."""
     import gymnasium as gym
     import mujoco
 
@@ -187,7 +191,7 @@ def make_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[i
     kind = _kind(dataset_id)
     if kind == "medium-expert":  # medium followed by expert: reuse (or make) the two cached files
         env_name = dataset_id.split("-")[0]
-        parts = [make_dataset(f"{env_name}-{k}-v5", data_dir, seed, size, force, policy_root)
+        parts = [make_dataset(f"{env_name}-{k}-v5", data_dir, seed, size, force, policy_root, progress)
                  for k in ("medium", "expert")]
         arrays = {}
         for part in parts:
@@ -200,7 +204,7 @@ def make_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[i
         behaviour = {"behaviour_policy": "SAC medium then SAC expert (stochastic)",
                      "behaviour_policy_step": meta["expert_step"]}
     else:
-        arrays, behaviour = _collect(kind, spec.env_id, size, seed, Path(policy_root))
+        arrays, behaviour = _collect(kind, spec.env_id, size, seed, Path(policy_root), progress)
     attrs = {
         "env_id": spec.env_id, "dataset_id": dataset_id, "kind": kind,
         "gymnasium_version": gym.__version__, "mujoco_version": mujoco.__version__,

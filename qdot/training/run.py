@@ -85,12 +85,38 @@ def provenance(command: Optional[str] = None) -> dict:
     }
 
 
-def open_dataset(run: RunConfig) -> Dataset:
-    """Load the run's dataset; a missing generated random dataset is made first."""
-    spec = registry.resolve(run.dataset, run.data_dir)
-    if spec.generated and not spec.path.exists() and "-random-" in spec.id:
-        print(f"making {spec.id} (first use) in {spec.path.parent} ...", file=sys.stderr)
+def _make_dataset_with_progress(spec, run: RunConfig) -> None:
+    """Make a generated dataset, with a rich progress bar (environment steps, ETA) when enabled."""
+    if not run.progress:
         generate.make_dataset(spec.id, run.data_dir)
+        return
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    with Progress(TextColumn("[bold]making {task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("env steps"), TimeRemainingColumn()) as bar:
+        task = bar.add_task(spec.id, total=None)
+        generate.make_dataset(spec.id, run.data_dir,
+                              progress=lambda done, total: bar.update(task, completed=done, total=total))
+
+
+def dataset_normalized_return(dataset: Dataset) -> Optional[float]:
+    """The mean normalised return of the dataset's own trajectories (what its behaviour policy scored)."""
+    t = dataset.transitions
+    returns = [float(np.sum(dataset.raw_rewards[s:e])) for s, e in t.trajectory_bounds()]
+    norm = dataset.normalize(returns) if returns else None
+    return None if norm is None else float(np.mean(norm))
+
+
+def open_dataset(run: RunConfig) -> Dataset:
+    """Load the run's dataset; a missing generated dataset (random, or of a shipped behaviour policy)
+    is made first."""
+    from qdot.data import policies
+
+    spec = registry.resolve(run.dataset, run.data_dir)
+    if spec.generated and not spec.path.exists() and (
+            "-random-" in spec.id or policies.shipped(spec.env_id) is not None):
+        print(f"making {spec.id} (first use) in {spec.path.parent} ...", file=sys.stderr)
+        _make_dataset_with_progress(spec, run)
     return load_dataset(run.dataset, run.preprocessing, run.data_dir, run.env_id)
 
 
@@ -249,12 +275,14 @@ def train_seeds(run: RunConfig, seeds: list[int], agent_config=None, resume: boo
             lg.close()
 
     finals = []
+    data_score = dataset_normalized_return(dataset)
     for r, w in zip(runs, workdirs):
         last_eval = read_jsonl(w / "evaluations.jsonl")[-1]
         final = {
             "algo": r.algo, "dataset": r.dataset, "env_id": dataset.env_id, "seed": r.seed,
             "steps": step, "normalized_score": last_eval["normalized_score"], "return": last_eval["return"],
             "eval_episodes": r.eval_episodes, "seeds_in_program": len(runs), "seed_layout": seed_layout,
+            "data_normalized_return": data_score,
             "updates_per_s_this_session": (trained / train_time) if train_time else None,
             # wall time of this session's training calls (compilation included) and of its
             # evaluations + checkpoints, for the share of time evaluation costs (issue 5)
