@@ -8,9 +8,7 @@
     qdot data list
     qdot sweep --algos qdot,iql --datasets ID,... --seeds 0,1,2 --grid alpha=1,5,20 --steps N [--ray-address A] [-- TRAIN ARGS]
     qdot table RUNS... [--out results/table]
-    qdot plot {transport RUNS... | alpha SWEEP | curves RUNS... | profile RUNS...} [--out FILE.png]
-    qdot export RUN [--format onnx|npz] [--out FILE]
-    qdot check RUN [--convexity-tol X --hessian-tol X --ot-tol X --max-outside-frac X]
+    qdot plot {transport RUNS... | alpha SWEEP | curves RUNS...} [--out FILE.png]
 
 Bad input (a missing or malformed dataset, a wrong run directory) prints one ``qdot: error:`` line
 naming the file, the key and what was expected, and exits with status 2, without a traceback.
@@ -28,6 +26,7 @@ from typing import Optional
 import tyro
 
 from qdot.data.transitions import DataError
+from qdot.errors import ConfigError, QdotError, require
 
 USAGE = __doc__.split("\n\n")[1]
 
@@ -40,12 +39,14 @@ def _peek(argv: list[str], *names: str) -> dict:
     return vars(known)
 
 
-def _guess_domain(dataset: str, data_dir: Optional[str]) -> str:
+def _guess_domain(dataset: str, data_dir: Optional[str], env_id: Optional[str] = None) -> str:
     from qdot.data import d4rl, minari, registry
 
     spec = registry.resolve(dataset, data_dir)
     if spec.id in registry.known_ids():
         return spec.domain
+    if env_id:
+        return registry.domain_of_env(env_id)
     try:
         env = (d4rl.read_attrs(spec.path).get("env_id") if spec.format == "d4rl"
                else minari.read_metadata(spec.path).get("env_id"))
@@ -60,27 +61,25 @@ def cmd_train(argv: list[str]) -> None:
     from qdot.training.run import preset_config, resume_run, train_seeds
 
     command = "qdot train " + " ".join(shlex.quote(a) for a in argv)
-    peek = _peek(argv, "--resume", "--algo", "--dataset", "--data-dir")
+    peek = _peek(argv, "--resume", "--algo", "--dataset", "--data-dir", "--env-id")
     if peek["resume"]:
         for final in resume_run(peek["resume"], command=command):
             _print_final(final)
         return
     algo = peek["algo"] or "qdot"
     if algo not in agents.ALGOS:
-        raise DataError(f"--algo {algo}: unknown algorithm (expected one of {', '.join(agents.ALGOS)})")
+        raise ConfigError(f"--algo {algo}: unknown algorithm (expected one of {', '.join(agents.ALGOS)})")
     dataset = peek["dataset"] or DEFAULT_DATASET
     wants_help = any(a in ("-h", "--help") for a in argv)
-    domain = "locomotion" if wants_help and not peek["dataset"] else _guess_domain(dataset, peek["data_dir"])
+    domain = "locomotion" if wants_help and not peek["dataset"] else _guess_domain(dataset, peek["data_dir"],
+                                                                                   peek["env_id"])
     agent_default = preset_config(algo, domain)
     args_t = dataclasses.make_dataclass("TrainArgs", [("run", RunConfig), ("agent", type(agent_default))])
     parsed = tyro.cli(tyro.conf.OmitArgPrefixes[args_t], args=argv, prog="qdot train",
                       default=args_t(run=RunConfig(algo=algo, dataset=dataset), agent=agent_default),
                       description=f"Train an agent ({algo} hyperparameters shown, with the {domain} preset). "
                                   f"`qdot train --resume DIR` continues a killed run.")
-    try:
-        seeds = parsed.run.seed_list()
-    except ValueError as err:
-        raise DataError(str(err)) from None
+    seeds = parsed.run.seed_list()
     finals = train_seeds(parsed.run, seeds, parsed.agent, command=command, seed_layout=parsed.run.seed_layout)
     for final in finals:
         _print_final(final)
@@ -95,8 +94,6 @@ def cmd_train(argv: list[str]) -> None:
 def _print_final(final: dict) -> None:
     score = final["normalized_score"]
     score_s = "n/a (no reference returns)" if score is None else f"{score:.1f}"
-    if score is not None and final.get("data_normalized_return") is not None:
-        score_s += f" (the data's own: {final['data_normalized_return']:.1f})"
     print(f"{final['algo']} on {final['dataset']} (seed {final['seed']}, {final['steps']} steps): "
           f"normalized score {score_s}, return {final['return']:.1f}")
 
@@ -190,6 +187,8 @@ def cmd_sweep(argv: list[str]) -> None:
         i = argv.index("--")
         argv, extra = argv[:i], argv[i + 1:]
     cfg = tyro.cli(SweepConfig, args=argv, prog="qdot sweep")
+    if cfg.ray_address:
+        require("ray", "experiments", "qdot sweep --ray-address")
     cfg.train_args = tuple(cfg.train_args) + tuple(extra)
     try:
         out = run_sweep(cfg)
@@ -245,6 +244,7 @@ def cmd_plot(argv: list[str]) -> None:
     from qdot.experiments import plots
 
     a = tyro.cli(PlotArgs, args=argv, prog="qdot plot")
+    require("matplotlib", "experiments", "qdot plot")
     out = a.out or f"results/{a.kind}.png"
     from pathlib import Path
 
@@ -262,49 +262,18 @@ def cmd_plot(argv: list[str]) -> None:
     print(f"wrote {path}")
 
 
-@dataclasses.dataclass
-class ExportArgs:
-    workdir: tyro.conf.Positional[str]
-    """Run directory."""
-    format: str = "onnx"
-    """onnx (through jax2onnx; needs qdot[export]) or npz (weights for qdot.export.numpy_policy)."""
-    out: Optional[str] = None
-    """Output file (default: <run>/policy.<format>)."""
-
-
-def cmd_export(argv: list[str]) -> None:
-    from qdot.export import export_run
-
-    a = tyro.cli(ExportArgs, args=argv, prog="qdot export")
-    print(f"wrote {export_run(a.workdir, a.format, a.out)}")
-
-
-def cmd_check(argv: list[str]) -> None:
-    from qdot.check import CheckConfig, check_run, format_report
-
-    if not argv or argv[0].startswith("-"):
-        if any(x in ("-h", "--help") for x in argv):
-            tyro.cli(CheckConfig, args=["--help"], prog="qdot check RUN",
-                     description="Certify a Q-DOT map on its dataset (convexity, Hessian, exact OT); exit 1 on failure.")
-        raise DataError("usage: qdot check RUN [options] (qdot check --help)")
-    cfg = tyro.cli(CheckConfig, args=argv[1:], prog="qdot check RUN")
-    out = check_run(argv[0], cfg)
-    print(format_report(out))
-    if not out["passed"]:
-        sys.exit(1)
-
-
 def main(argv: Optional[list[str]] = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     commands = {"train": cmd_train, "eval": cmd_eval, "data": cmd_data, "sweep": cmd_sweep,
-                "table": cmd_table, "plot": cmd_plot, "export": cmd_export, "check": cmd_check}
+                "table": cmd_table, "plot": cmd_plot}
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
         print(USAGE)
         sys.exit(0 if argv and argv[0] in ("-h", "--help") else 2)
     try:
         commands[argv[0]](argv[1:])
-    except DataError as err:
-        print(f"qdot: error: {err}", file=sys.stderr)
+    except QdotError as err:
+        print("qdot: error: " + " ".join(ln.strip() for ln in str(err).splitlines() if ln.strip()),
+              file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:
         print("qdot: interrupted; continue with `qdot train --resume DIR`", file=sys.stderr)

@@ -10,6 +10,7 @@ import numpy as np
 
 from qdot.data import d4rl, minari, registry
 from qdot.data.transitions import (
+    ACTION_CLIP_EPS,
     DataError,
     Preprocessing,
     Transitions,
@@ -61,6 +62,70 @@ def check_env_match(t: Transitions, env_id: str, source: str) -> None:
                         f"environment {env_id}, which expects {act_dim}")
 
 
+def _env_attr(value, source: str, where: str) -> Optional[str]:
+    if value is None or isinstance(value, str):
+        return value or None
+    raise DataError(f"{source}: {where}: expected a Gymnasium environment id (a string), found {value!r}")
+
+
+def _ref_scores(lo, hi, source: str):
+    """Reference returns (random, expert) as floats; both absent or both finite and different."""
+    if lo is None or hi is None:
+        return None, None
+    try:
+        lo, hi = float(lo), float(hi)
+    except (TypeError, ValueError):
+        raise DataError(f"{source}: ref_min_score / ref_max_score: expected two numbers, found "
+                        f"{lo!r} and {hi!r}") from None
+    if not (np.isfinite(lo) and np.isfinite(hi)) or lo == hi:
+        raise DataError(f"{source}: ref_min_score / ref_max_score: expected two different finite numbers, "
+                        f"found {lo} and {hi}")
+    return lo, hi
+
+
+def action_bounds(env_id: str) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) of a Gymnasium task's action box."""
+    from qdot import envs
+
+    env = envs.make_env(env_id)  # Gymnasium-Robotics and qdot's D4RL ids too; DataError if it fails
+    try:
+        space = env.action_space
+        return (np.asarray(getattr(space, "low", -np.inf), np.float64).reshape(-1),
+                np.asarray(getattr(space, "high", np.inf), np.float64).reshape(-1))
+    finally:
+        env.close()
+
+
+def check_action_box(t: Transitions, bounds, source: str, env_id: Optional[str] = None) -> None:
+    """Dataset actions inside the action box, up to the clipping tolerance (IQL's 1e-5)."""
+    low, high = (np.broadcast_to(np.asarray(b, np.float64), (t.act_dim,)) for b in bounds)
+    tol_lo, tol_hi = (ACTION_CLIP_EPS * np.maximum(1.0, np.abs(b)) for b in (low, high))
+    a = t.actions
+    bad = (a < low - tol_lo) | (a > high + tol_hi)
+    if bad.any():
+        row, col = (int(x) for x in np.argwhere(bad)[0])
+        box = (f"the action box of {env_id}" if env_id else "the action box") + \
+              (f" [{low[col]:g}, {high[col]:g}]" if np.ptp(low) == 0 and np.ptp(high) == 0 else
+               f" (column {col}: [{low[col]:g}, {high[col]:g}])")
+        raise DataError(f"{source}: key 'actions': expected values within {box}, found {a[row, col]:g} "
+                        f"at row {row}, column {col} ({int(bad.any(axis=1).sum())} rows outside)")
+
+
+def check_transitions(t: Transitions, source: str) -> None:
+    """What every agent relies on: non-empty, equal lengths, 2-d observations and actions, finite float32."""
+    n = len(t)
+    if n == 0:
+        raise DataError(f"{source}: key 'observations': no transitions (expected at least one)")
+    for f in dataclasses.fields(t):
+        arr = getattr(t, f.name)
+        ndim = 2 if f.name in ("observations", "actions", "next_observations") else 1
+        if arr.ndim != ndim or arr.shape[0] != n or arr.dtype != np.float32:
+            raise DataError(f"{source}: '{f.name}': expected a {ndim}-d float32 array of {n} rows, found "
+                            f"shape {arr.shape} and dtype {arr.dtype}")
+        if not np.isfinite(arr).all():
+            raise DataError(f"{source}: '{f.name}': expected finite values after preprocessing, found NaN/inf")
+
+
 def load_dataset(id_or_path: str, prep: Preprocessing = Preprocessing(), data_dir=None,
                  env_id: Optional[str] = None, check_env: bool = True) -> Dataset:
     """Read, validate and preprocess a dataset (D4RL file, generated file or Minari directory)."""
@@ -69,27 +134,40 @@ def load_dataset(id_or_path: str, prep: Preprocessing = Preprocessing(), data_di
     if spec.format == "d4rl":
         if spec.generated and not spec.path.exists():
             raise DataError(f"{spec.path}: file not found; make it with `qdot data make {spec.id}`")
+        source = str(spec.path)
         raw = d4rl.read_raw(spec.path)
         attrs = d4rl.read_attrs(spec.path)
-        env = env or attrs.get("env_id") or env
+        env = env_id or env or _env_attr(attrs.get("env_id"), source, "root attribute 'env_id'")
         if "ref_min_score" in attrs and "ref_max_score" in attrs:
-            ref_min, ref_max = float(attrs["ref_min_score"]), float(attrs["ref_max_score"])
-        t = d4rl.to_transitions(raw, prep, str(spec.path), spec.max_episode_steps)
-        source = str(spec.path)
+            ref_min, ref_max = attrs["ref_min_score"], attrs["ref_max_score"]
+        t = d4rl.to_transitions(raw, prep, source, spec.max_episode_steps)
     else:
-        meta = minari.read_metadata(spec.path)
+        try:
+            meta = minari.read_metadata(spec.path)
+        except (AttributeError, TypeError) as err:  # valid JSON, but not an object
+            raise DataError(f"{minari.data_path(spec.path) / 'metadata.json'}: expected a JSON object with "
+                            f"env_spec: {d4rl._one_line(err)}") from None
         attrs = {k: v for k, v in meta.items() if isinstance(v, (str, int, float))}
-        env = env or meta.get("env_id")
+        source = str(minari.data_path(spec.path) / "main_data.hdf5")
+        env = env_id or env or _env_attr(meta.get("env_id"), str(minari.data_path(spec.path) / "metadata.json"),
+                                         "key 'env_spec.id'")
         ref_min = meta.get("ref_min_score", ref_min)
         ref_max = meta.get("ref_max_score", ref_max)
-        t = minari.read_transitions(spec.path)
-        source = str(minari.data_path(spec.path) / "main_data.hdf5")
+        try:
+            t = minari.read_transitions(spec.path)
+        except d4rl.H5_ERRORS as err:  # a damaged file that h5py opens but cannot read
+            raise DataError(f"{source}: cannot be read (damaged or truncated file): {d4rl._one_line(err)}") from None
+    ref_min, ref_max = _ref_scores(ref_min, ref_max, source)
     if spec.id not in registry.known_ids():  # a path or a Minari id: the domain follows its env
         domain = registry.domain_of_env(env)
     if check_env and env is not None:
         check_env_match(t, env, source)
+    check_transitions(t, source)
+    check_action_box(t, action_bounds(env) if (check_env and env is not None) else (-1.0, 1.0),
+                     source, env if check_env else None)
     raw_rewards = t.rewards.copy()
     t = clip_actions(t, prep.clip_actions)
     t = transform_rewards(t, resolve_reward_transform(prep.reward_transform, domain), source)
+    check_transitions(t, source)
     return Dataset(spec.id, spec.path, env, domain, ref_min, ref_max, spec.max_episode_steps, t,
                    raw_rewards, attrs)

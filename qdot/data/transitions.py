@@ -12,6 +12,8 @@ from typing import Literal, Optional
 
 import numpy as np
 
+from qdot.errors import QdotError
+
 #: IQL clips dataset actions to +-(1 - ACTION_CLIP_EPS) so that log-probabilities stay finite.
 ACTION_CLIP_EPS = 1e-5
 #: IQL's trajectory split: consecutive rows belong to one trajectory when obs[i+1] == next_obs[i].
@@ -22,7 +24,7 @@ LOCOMOTION_RETURN_RANGE = 1000.0
 ANTMAZE_REWARD_SHIFT = -1.0
 
 
-class DataError(Exception):
+class DataError(QdotError):
     """Bad dataset input. The message names the file, the key and what was expected."""
 
 
@@ -121,8 +123,15 @@ def clip_actions(t: Transitions, limit: Optional[float]) -> Transitions:
     return dataclasses.replace(t, actions=np.clip(t.actions, -limit, limit).astype(np.float32))
 
 
+#: Largest magnitude a value may have: training arrays are float32.
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
 def check_finite(arrays: dict, source: str) -> None:
+    """Every value finite, and within float32's range (the arrays are trained on as float32)."""
     for key, arr in arrays.items():
+        if np.asarray(arr).dtype.kind not in "fiub":
+            raise DataError(f"{source}: key '{key}': expected numbers, found dtype {np.asarray(arr).dtype}")
         bad = ~np.isfinite(arr)
         if bad.any():
             row = int(np.argwhere(bad)[0][0])
@@ -130,6 +139,14 @@ def check_finite(arrays: dict, source: str) -> None:
                 f"{source}: key '{key}': expected finite values, found {int(bad.sum())} NaN/inf "
                 f"(first at row {row})"
             )
+        if np.asarray(arr).dtype.itemsize > 4 and np.asarray(arr).dtype.kind == "f":
+            big = np.abs(arr) > FLOAT32_MAX
+            if big.any():
+                row = int(np.argwhere(big)[0][0])
+                raise DataError(
+                    f"{source}: key '{key}': expected values within float32's range (|x| <= "
+                    f"{FLOAT32_MAX:.3g}), found {int(big.sum())} beyond it (first at row {row})"
+                )
 
 
 def check_lengths(arrays: dict, source: str, n: Optional[int] = None) -> int:

@@ -20,7 +20,9 @@ TRANSPORT_BATCH = 8192
 
 
 def _plt():
-    import matplotlib
+    from qdot.errors import require
+
+    matplotlib = require("matplotlib", "experiments", "qdot plot")
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

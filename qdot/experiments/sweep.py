@@ -145,7 +145,9 @@ def _run_local(todo: list[Job], layout: str, workers: Optional[int], log, cores:
 
 
 def _run_ray(todo: list[Job], address: str, log) -> list[int]:
-    import ray
+    from qdot.errors import require
+
+    ray = require("ray", "experiments", "a sweep on Ray (--ray-address)")
 
     ray.init(address=None if address == "local" else address, ignore_reinit_error=True,
              include_dashboard=False, log_to_driver=False)

@@ -6,6 +6,7 @@ import dataclasses
 from typing import Optional
 
 from qdot.data.transitions import Preprocessing
+from qdot.errors import ConfigError
 
 #: The dataset the README's main job trains on: qdot's own hopper-medium data (Hopper-v5, 1M steps of
 #: the shipped SAC medium policy), made on first use; a run on it shows learning within 20k steps.
@@ -58,17 +59,21 @@ class RunConfig:
         interval, episodes = EVAL_PROTOCOL.get(domain, EVAL_PROTOCOL["locomotion"])
         out = dataclasses.replace(
             self,
-            eval_interval=self.eval_interval or interval,
-            eval_episodes=self.eval_episodes or episodes,
+            eval_interval=interval if self.eval_interval is None else self.eval_interval,
+            eval_episodes=episodes if self.eval_episodes is None else self.eval_episodes,
             workdir=self.workdir or f"runs/{self.algo}-{self.dataset.replace('/', '_')}-s{self.seed}",
         )
         out.steps_per_call = min(out.steps_per_call, out.eval_interval)
         return out
 
     def seed_list(self) -> list[int]:
-        if not self.seeds:
+        if self.seeds is None:
             return [self.seed]
         try:
-            return [int(x) for x in str(self.seeds).split(",") if x.strip()]
+            seeds = [int(x) for x in str(self.seeds).split(",") if x.strip()]
         except ValueError:
-            raise ValueError(f"--seeds {self.seeds!r}: expected comma-separated integers like 0,1,2") from None
+            raise ConfigError(f"--seeds {self.seeds!r}: expected comma-separated integers like 0,1,2") from None
+        from qdot.training.validate import check_seeds
+
+        check_seeds(seeds, str(self.seeds))
+        return seeds

@@ -32,10 +32,12 @@ import numpy as np
 
 from qdot import __version__, agents
 from qdot.data import generate, registry
-from qdot.data.loader import Dataset, load_dataset
+from qdot.data.loader import Dataset, action_bounds, load_dataset
 from qdot.data.transitions import DataError, Preprocessing
 from qdot.training import checkpoint, evaluation, loggers, loop
 from qdot.training.config import RunConfig
+from qdot.errors import ConfigError
+from qdot.training import finite, validate
 
 #: Offset folded into the seed for the minibatch-sampling key (separate from init keys).
 SAMPLING_KEY_SALT = 1
@@ -116,7 +118,11 @@ def open_dataset(run: RunConfig) -> Dataset:
     if spec.generated and not spec.path.exists() and (
             "-random-" in spec.id or policies.shipped(spec.env_id) is not None):
         print(f"making {spec.id} (first use) in {spec.path.parent} ...", file=sys.stderr)
-        _make_dataset_with_progress(spec, run)
+        try:
+            _make_dataset_with_progress(spec, run)
+        except OSError as err:
+            raise ConfigError(f"--data-dir {registry.data_dir(run.data_dir)}: cannot write {spec.path}: "
+                              f"{err.strerror or err}") from None
     return load_dataset(run.dataset, run.preprocessing, run.data_dir, run.env_id)
 
 
@@ -177,12 +183,27 @@ def _make_run_state(run: RunConfig, agent_config, dataset: Dataset, transitions)
     return {"agent": agent, "key": key, "step": np.int64(0)}
 
 
-def _prepare_workdir(run: RunConfig, agent_config, dataset: Dataset, resume: bool, command) -> Path:
+def _check_workdir(run: RunConfig, resume: bool) -> None:
+    """Refuse a workdir that is (or lies under) a file, or that already holds a run, creating nothing."""
     workdir = Path(run.workdir)
+    for p in (workdir, *workdir.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise ConfigError(f"--workdir {workdir}: {p} is a file (expected a directory, or a path "
+                                  f"that does not exist yet)")
+            break
     if not resume and checkpoint.exists(workdir):
         raise DataError(f"{workdir}: already holds a run; continue it with `qdot train --resume {workdir}` "
                         f"or choose another --workdir")
-    workdir.mkdir(parents=True, exist_ok=True)
+
+
+def _prepare_workdir(run: RunConfig, agent_config, dataset: Dataset, resume: bool, command) -> Path:
+    workdir = Path(run.workdir)
+    _check_workdir(run, resume)
+    try:
+        workdir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigError(f"--workdir {workdir}: cannot be created: {err}") from None
     cfg_path = workdir / "config.json"
     if not cfg_path.exists():
         record = {
@@ -219,28 +240,34 @@ def train_seeds(run: RunConfig, seeds: list[int], agent_config=None, resume: boo
 
     Every seed gets its own run directory, in the same format as a single-seed run; each can also
     be resumed alone with ``qdot train --resume DIR``."""
+    # Everything is checked before a run directory is created: a refused run leaves nothing behind.
+    validate.validate_run(run, list(seeds))
+    if agent_config is not None:
+        validate.validate_agent(agent_config)
     dataset = open_dataset(run)
     runs = [r.resolved(dataset.domain) for r in seed_runs(run, list(seeds))]
     run = runs[0]
-    if run.eval_interval % run.steps_per_call:
-        raise ValueError(f"steps_per_call ({run.steps_per_call}) must divide eval_interval ({run.eval_interval})")
+    validate.validate_resolved(run)
     if dataset.env_id is None:
         raise DataError(f"{dataset.path}: no evaluation environment is known for this file; pass --env-id")
     agent_config = resolve_agent_config(run.algo, agent_config or preset_config(run.algo, dataset.domain),
                                         run.steps)
-    workdirs = [_prepare_workdir(r, agent_config, dataset, resume, command) for r in runs]
+    validate.validate_agent(agent_config)
+    for r in runs:
+        _check_workdir(r, resume)
 
     algo = agents.get(run.algo)
     transitions = training_transitions(algo, agent_config, dataset)
-    states = []
-    for r, w in zip(runs, workdirs):
-        state = _make_run_state(r, agent_config, dataset, transitions)
-        states.append(checkpoint.load(w, state) if resume and checkpoint.exists(w) else state)
+    fresh = [_make_run_state(r, agent_config, dataset, transitions) for r in runs]
+    workdirs = [_prepare_workdir(r, agent_config, dataset, resume, command) for r in runs]
+    states = [checkpoint.load(w, state) if resume and checkpoint.exists(w) else state
+              for w, state in zip(workdirs, fresh)]
     steps_at = sorted({int(st["step"]) for st in states})
     if len(steps_at) > 1:
         raise DataError(f"{', '.join(map(str, workdirs))}: the seeds' checkpoints are at different steps "
                         f"{steps_at}; resume each alone with `qdot train --resume DIR`")
     step = steps_at[0]
+    last_checkpoint = [step if resume and checkpoint.exists(w) else None for w in workdirs]
     for w in workdirs:
         for name in ("metrics.jsonl", "evaluations.jsonl"):
             _truncate_jsonl(w / name, step)
@@ -262,12 +289,14 @@ def train_seeds(run: RunConfig, seeds: list[int], agent_config=None, resume: boo
             dt = time.perf_counter() - t0
             step += n
             train_time, trained = train_time + dt, trained + n
+            finite.check_chunk(group.unpack(agents_, keys)[0], per_seed, workdirs, step, n, last_checkpoint)
             for lg, m in zip(logs, per_seed):
                 lg.log_metrics({"step": step, **m, "updates_per_s": n / dt})
             if step % run.eval_interval == 0 or step == run.steps:
                 t0 = time.perf_counter()
                 last_score = _evaluate_and_checkpoint(group, agents_, keys, runs, workdirs, dataset, step, logs)
                 eval_time += time.perf_counter() - t0
+                last_checkpoint = [step] * len(workdirs)
             progress.update(step, n / dt, last_score)
     finally:
         progress.close()
@@ -330,17 +359,41 @@ def resume_run(workdir, command: Optional[str] = None) -> list[dict]:
     cfg_path = workdir / "config.json"
     seed_dirs = sorted(workdir.glob("s*/config.json"))
     if not cfg_path.exists() and seed_dirs:
-        cfgs = [json.loads(p.read_text()) for p in seed_dirs]
-        run = run_config_from_dict(cfgs[0]["run"])
+        read = [read_run_config(p) for p in seed_dirs]
+        _, run, agent_config = read[0]
         run.workdir = str(workdir)
-        return train_seeds(run, [c["run"]["seed"] for c in cfgs], config_from_dict(cfgs[0]["algo"], cfgs[0]["agent"]),
+        return train_seeds(run, [r.seed for _, r, _ in read], agent_config,
                            resume=True, command=command, seed_layout=run.seed_layout)
     if not cfg_path.exists():
         raise DataError(f"{cfg_path}: file not found (expected a run directory made by `qdot train`)")
-    cfg = json.loads(cfg_path.read_text())
-    run = run_config_from_dict(cfg["run"])
+    _, run, agent_config = read_run_config(cfg_path)
     run.workdir = str(workdir)
-    return [train_and_evaluate(run, config_from_dict(cfg["algo"], cfg["agent"]), resume=True, command=command)]
+    return [train_and_evaluate(run, agent_config, resume=True, command=command)]
+
+
+def read_run_config(cfg_path: Path):
+    """(config.json's content, its RunConfig, its algorithm config); a DataError names what is wrong."""
+    cfg_path = Path(cfg_path)
+    try:
+        cfg = json.loads(cfg_path.read_text())
+    except (OSError, UnicodeDecodeError) as err:
+        raise DataError(f"{cfg_path}: cannot be read (expected a run's config.json): {err}") from None
+    except ValueError as err:
+        raise DataError(f"{cfg_path}: not valid JSON (expected a run's config.json written by `qdot train`): "
+                        f"{err}") from None
+    try:
+        run = run_config_from_dict(cfg["run"])
+        agent_config = config_from_dict(cfg["algo"], cfg["agent"])
+        data = cfg["data"]
+        for key in ("obs_dim", "act_dim"):
+            if not isinstance(data[key], int) or data[key] < 1:
+                raise ValueError(f"data.{key} is {data[key]!r}, expected a positive integer")
+    except KeyError as err:
+        raise DataError(f"{cfg_path}: key {err} is missing (expected a run's config.json written by "
+                        f"`qdot train`)") from None
+    except (TypeError, ValueError, AttributeError) as err:
+        raise DataError(f"{cfg_path}: not a qdot run config ({' '.join(str(err).split())})") from None
+    return cfg, run, agent_config
 
 
 @dataclasses.dataclass
@@ -396,9 +449,8 @@ def load_run(workdir) -> Run:
         raise DataError(f"{cfg_path}: file not found (expected a run directory made by `qdot train`)")
     if not checkpoint.exists(workdir):
         raise DataError(f"{workdir / checkpoint.CHECKPOINT_NAME}: file not found (the run has no checkpoint yet)")
-    cfg = json.loads(cfg_path.read_text())
-    run = run_config_from_dict(cfg["run"])
-    agent_config = config_from_dict(cfg["algo"], cfg["agent"])
+    cfg, run, agent_config = read_run_config(cfg_path)
+    validate.validate_agent(agent_config)
     algo = agents.get(cfg["algo"])
     template = {"agent": algo.create(agent_config, cfg["data"]["obs_dim"], cfg["data"]["act_dim"],
                                      run.seed, run.steps),
@@ -409,9 +461,16 @@ def load_run(workdir) -> Run:
 
 def evaluate_run(workdir, episodes: Optional[int] = None) -> dict:
     """Re-evaluate a run's checkpoint (``qdot eval``); returns returns and normalised scores."""
+    if episodes is not None:
+        validate.check_int("episodes", episodes, 1, validate.MAX_EVAL_EPISODES)
     r = load_run(workdir)
     data = r.config["data"]
-    episodes = episodes or r.config["run"]["eval_episodes"]
+    episodes = r.config["run"]["eval_episodes"] if episodes is None else episodes
+    validate.check_int("eval_episodes", episodes, 1, validate.MAX_EVAL_EPISODES)
+    if not isinstance(data.get("env_id"), str):
+        raise DataError(f"{r.workdir / 'config.json'}: key 'data.env_id' is {data.get('env_id')!r} "
+                        f"(expected the Gymnasium environment the run is evaluated on)")
+    action_bounds(data["env_id"])  # a clear error if the environment cannot be created
     spec_steps = registry.resolve(r.config["dataset"], r.config["run"].get("data_dir")).max_episode_steps \
         if r.config["dataset"] in registry.known_ids() else None
     returns = evaluation.evaluate(r.act, data["env_id"], episodes, r.config["run"]["seed"], spec_steps)

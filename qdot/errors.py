@@ -1,0 +1,37 @@
+"""qdot's own errors. ``qdot`` (the command) prints any of them as one ``qdot: error:`` line and
+exits with status 2, without a traceback; the message names the file or option, the key and what
+was expected.
+
+* :class:`QdotError`       the base class (``except QdotError`` catches every refusal);
+* :class:`ConfigError`     a bad option or argument (``--steps 0``, ``--seeds 0,0``, ...);
+* ``DataError``            bad dataset or run-directory input (``qdot.data.transitions.DataError``);
+* :class:`DivergenceError` training produced non-finite losses or parameters.
+
+This module imports nothing from qdot, so every layer can use it.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+
+class QdotError(Exception):
+    """An input qdot refuses. The message names the file or option, the key and what was expected."""
+
+
+class ConfigError(QdotError):
+    """A bad command-line option or configuration value."""
+
+
+class DivergenceError(QdotError):
+    """Training became non-finite; the last finite checkpoint is kept."""
+
+
+def require(module: str, extra: str = "experiments", what: str = ""):
+    """Import an optional dependency, or raise a :class:`QdotError` naming the extra to install."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as err:
+        who = f"{what} needs" if what else "this needs"
+        raise QdotError(f"{who} the Python package '{module}', which cannot be imported ({err}); "
+                        f"install it with pip install 'qdot[{extra}]'") from None

@@ -1,0 +1,137 @@
+"""Checks of a run's options and an algorithm's hyperparameters, done before anything is loaded or
+written: a refused run leaves no run directory behind. Each refusal is a :class:`ConfigError` whose
+message names the option (as ``qdot train`` spells it), the value and what was expected."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Optional
+
+from qdot.errors import ConfigError
+
+#: Limits that keep a run within what one machine can hold (a larger value is a typo, not a plan).
+MAX_BATCH_SIZE = 1 << 20
+MAX_STEPS_PER_CALL = 1_000_000
+MAX_EVAL_EPISODES = 10_000
+MAX_SEED = (1 << 31) - 1
+MAX_WIDTH = 1 << 16
+
+# (lower, lower inclusive, upper, upper inclusive) per hyperparameter name, for every algorithm.
+_UNIT_OPEN = (0.0, False, 1.0, False)
+_UNIT_RIGHT = (0.0, False, 1.0, True)
+_UNIT_LEFT = (0.0, True, 1.0, False)
+_UNIT_CLOSED = (0.0, True, 1.0, True)
+_POSITIVE = (0.0, False, math.inf, False)
+_NONNEGATIVE = (0.0, True, math.inf, False)
+FLOAT_RANGES = {
+    "expectile": _UNIT_OPEN,
+    "discount": _UNIT_RIGHT,
+    "target_update_rate": _UNIT_RIGHT,
+    "top_fraction": _UNIT_RIGHT,
+    "dropout_rate": _UNIT_LEFT,
+    "warmup_fraction": _UNIT_CLOSED,
+    "max_weight": _POSITIVE,
+    "alpha": _NONNEGATIVE,
+    "beta": _NONNEGATIVE,
+    "gp_weight": _NONNEGATIVE,
+    "policy_noise": _NONNEGATIVE,
+    "noise_clip": _NONNEGATIVE,
+}
+#: Integer hyperparameters: minimum value (None allowed where the default is None).
+INT_MINIMA = {"disc_steps": 1, "policy_delay": 1, "warmup_steps": 0}
+
+
+def option(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _interval(lo, lo_in, hi, hi_in) -> str:
+    if hi == math.inf:
+        return "a finite number >= 0" if lo_in else "a finite number > 0"
+    return f"a number in {'[' if lo_in else '('}{lo:g}, {hi:g}{']' if hi_in else ')'}"
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def check_int(name: str, value, lo: int = 1, hi: Optional[int] = None, optional: bool = False) -> None:
+    if value is None and optional:
+        return
+    if not _is_int(value) or value < lo or (hi is not None and value > hi):
+        want = f"an integer >= {lo}" if hi is None else f"an integer in [{lo}, {hi}]"
+        raise ConfigError(f"{option(name)} {value}: expected {want}")
+
+
+def check_float(name: str, value, rng) -> None:
+    lo, lo_in, hi, hi_in = rng
+    ok = (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+          and (value >= lo if lo_in else value > lo) and (value <= hi if hi_in else value < hi))
+    if not ok:
+        raise ConfigError(f"{option(name)} {value}: expected {_interval(*rng)}")
+
+
+def check_seeds(seeds: list[int], text: Optional[str] = None) -> None:
+    shown = text if text is not None else ",".join(map(str, seeds))
+    if not seeds:
+        raise ConfigError(f"--seeds {shown!r}: expected comma-separated integers like 0,1,2, found none")
+    for s in seeds:
+        if not _is_int(s) or not 0 <= s <= MAX_SEED:
+            raise ConfigError(f"--seeds {shown}: seed {s}: expected an integer in [0, {MAX_SEED}]")
+    dup = sorted({s for s in seeds if seeds.count(s) > 1})
+    if dup:
+        raise ConfigError(f"--seeds {shown}: seed {dup[0]} appears more than once (expected distinct seeds; "
+                          f"each seed writes its own run directory)")
+
+
+def validate_run(run, seeds: list[int]) -> None:
+    """The run options that do not depend on the dataset."""
+    from qdot import agents
+
+    if run.algo not in agents.ALGOS:
+        raise ConfigError(f"--algo {run.algo}: unknown algorithm (expected one of {', '.join(agents.ALGOS)})")
+    if run.seed_layout not in ("unroll", "vmap"):
+        raise ConfigError(f"--seed-layout {run.seed_layout}: expected unroll or vmap")
+    if len(seeds) == 1 and run.seeds is None:
+        check_int("seed", seeds[0], 0, MAX_SEED)
+    else:
+        check_seeds(list(seeds), run.seeds)
+    check_int("steps", run.steps, 1)
+    check_int("batch_size", run.batch_size, 1, MAX_BATCH_SIZE)
+    check_int("eval_interval", run.eval_interval, 1, optional=True)
+    check_int("eval_episodes", run.eval_episodes, 1, MAX_EVAL_EPISODES, optional=True)
+    check_int("steps_per_call", run.steps_per_call, 1, MAX_STEPS_PER_CALL)
+    clip = run.preprocessing.clip_actions
+    if clip is not None:
+        check_float("clip_actions", clip, _POSITIVE)
+    for name in ("workdir", "env_id", "dataset"):
+        value = getattr(run, name)
+        if value is not None and not str(value).strip():
+            raise ConfigError(f"{option(name)} {value!r}: expected a non-empty value")
+
+
+def validate_resolved(run) -> None:
+    """After the domain's evaluation protocol filled in the defaults."""
+    if run.eval_interval % run.steps_per_call:
+        raise ConfigError(f"--eval-interval {run.eval_interval}: expected a multiple of --steps-per-call "
+                          f"{run.steps_per_call} (evaluations and checkpoints happen between compiled calls)")
+
+
+def validate_agent(config) -> None:
+    """Every hyperparameter of an algorithm config, by name (learning rates > 0, expectile in (0, 1), ...)."""
+    for f in dataclasses.fields(config):
+        name, value = f.name, getattr(config, f.name)
+        if name.endswith("_lr"):
+            check_float(name, value, _POSITIVE)
+        elif name in FLOAT_RANGES:
+            check_float(name, value, FLOAT_RANGES[name])
+        elif name in INT_MINIMA:
+            check_int(name, value, INT_MINIMA[name], optional=True)
+        elif name.endswith("hidden_dims"):
+            dims = tuple(value) if isinstance(value, (tuple, list)) else (value,)
+            if not dims or not all(_is_int(d) and 1 <= d <= MAX_WIDTH for d in dims):
+                raise ConfigError(f"{option(name)} {' '.join(map(str, dims)) or '(none)'}: expected one or "
+                                  f"more layer widths, integers in [1, {MAX_WIDTH}]")
+        elif isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{option(name)} {value}: expected a finite number")

@@ -1,0 +1,325 @@
+"""The malformed-input corpus, through the installed ``qdot`` command: every case ends in exactly one
+``qdot: error:`` line on stderr that names the file or option and the key, exit status 2, no
+traceback, and no run directory left behind.
+
+All cases run in one subprocess (``cli_driver.py`` runs the installed console script once per case,
+so jax is imported once); the cases that need a process of their own (tyro's usage errors, a missing
+optional package, a run that trains) start the ``qdot`` executable itself."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from conftest import write_d4rl
+
+QDOT = str(Path(sys.executable).with_name("qdot"))
+DRIVER = str(Path(__file__).with_name("cli_driver.py"))
+TIMEOUT = 900
+
+
+def _rewrite(path: Path, **changes):
+    """Rewrite a D4RL file with some arrays replaced (value None deletes the key)."""
+    with h5py.File(path, "r+") as f:
+        for key, value in changes.items():
+            if key in f:
+                del f[key]
+            if value is not None:
+                if callable(value):
+                    value(f, key)
+                else:
+                    f.create_dataset(key, data=value)
+
+
+def _file(tmp: Path, name: str, n: int = 100, **changes) -> Path:
+    p = tmp / f"{name}.hdf5"
+    write_d4rl(p, n=n)
+    _rewrite(p, **changes)
+    return p
+
+
+def _damaged_header(tmp: Path) -> Path:
+    """A file that opens, whose 'observations' object header fails its checksum."""
+    src = tmp / "hdr-src.hdf5"
+    data = write_d4rl(src, n=100)
+    p = tmp / "damaged-header.hdf5"
+    with h5py.File(p, "w", libver="latest") as f:  # v2 object headers: "OHDR" + checksum
+        for k in ("observations", "actions", "rewards", "terminals", "timeouts"):
+            f.create_dataset(k, data=data[k])
+    b = bytearray(p.read_bytes())
+    headers = [i for i in range(len(b) - 4) if b[i:i + 4] == b"OHDR"]
+    off = headers[1]  # headers[0] is the root group; then the datasets in creation order
+    b[off + 8:off + 12] = b"\xff\xff\xff\xff"
+    p.write_bytes(bytes(b))
+    return p
+
+
+def _fake_run(tmp: Path, dataset: Path) -> Path:
+    """A run directory as `qdot train` writes it (config.json, a step-0 checkpoint), made in-process."""
+    from qdot.data.loader import load_dataset
+    from qdot.training import checkpoint, run as run_mod
+    from qdot.training.config import RunConfig
+
+    rc = RunConfig(algo="iql", dataset=str(dataset), env_id="Hopper-v5", steps=10, eval_interval=10,
+                   eval_episodes=1, steps_per_call=10, progress=False, workdir=str(tmp / "run"))
+    ds = load_dataset(str(dataset), rc.preprocessing, env_id="Hopper-v5")
+    cfg = run_mod.preset_config("iql", "locomotion", hidden_dims=(8, 8))
+    rc = rc.resolved(ds.domain)
+    w = run_mod._prepare_workdir(rc, cfg, ds, False, "test")
+    checkpoint.save(w, run_mod._make_run_state(rc, cfg, ds, ds.transitions))
+    return w
+
+
+def _copy_run(src: Path, dst: Path, **files) -> Path:
+    dst.mkdir()
+    for p in src.iterdir():
+        (dst / p.name).write_bytes(p.read_bytes())
+    for name, content in files.items():
+        (dst / name.replace("_", ".")).write_bytes(content)
+    return dst
+
+
+def _train(dataset, workdir, *extra, algo="iql"):
+    return ["train", "--algo", algo, "--dataset", str(dataset), "--env-id", "Hopper-v5", "--steps", "10",
+            "--eval-interval", "10", "--steps-per-call", "10", "--eval-episodes", "1", "--no-progress",
+            "--hidden-dims", "8", "8", "--workdir", str(workdir), *extra]
+
+
+def _corpus(tmp: Path) -> dict:
+    """name -> (class, argv, needles that the error line must contain, paths that must not appear)."""
+    cases = {}
+    ok = tmp / "ok.hdf5"
+    write_d4rl(ok, n=200)
+
+    def data_case(cls, name, path, needles, **kw):
+        w = tmp / f"w-{name}"
+        cases[name] = (cls, _train(path, w), [str(path), *needles], [w])
+
+    def arg_case(cls, name, extra, needles, algo="iql"):
+        w = tmp / f"w-{name}"
+        cases[name] = (cls, _train(ok, w, *extra, algo=algo), needles, [w])
+
+    rng = np.random.default_rng(0)
+    # -- wrong dtypes (accepted silently before) --
+    data_case("dtype", "int_observations", _file(tmp, "int-obs", observations=rng.integers(0, 5, (100, 11))),
+              ["'observations'", "floating-point", "int"])
+    data_case("dtype", "byte_rewards", _file(tmp, "byte-rewards", rewards=np.array([b"1.0"] * 100)),
+              ["'rewards'", "floating-point", "byte strings"])
+    data_case("dtype", "string_terminals", _file(tmp, "str-terminals", terminals=np.array([b"no"] * 100)),
+              ["'terminals'", "0/1"])
+    # -- flags that are not exactly 0/1 --
+    for name, value in (("half", 0.5), ("two", 2), ("minus_one", -1)):
+        t = np.zeros(100, np.float32 if name == "half" else np.int64)
+        t[7] = value
+        data_case("flags", f"terminals_{name}", _file(tmp, f"term-{name}", terminals=t), ["'terminals'", "0/1", "row 7"])
+    t = np.zeros(100)
+    t[3] = np.nan
+    data_case("flags", "timeouts_nan", _file(tmp, "timeouts-nan", timeouts=t), ["'timeouts'", "0/1"])
+    # -- actions outside the action box --
+    a = rng.uniform(-1, 1, (100, 3)).astype(np.float32)
+    a[5, 1] = 50.0
+    data_case("actions", "actions_50", _file(tmp, "act-50", actions=a), ["'actions'", "action box", "Hopper-v5", "50"])
+    a = rng.uniform(-1, 1, (100, 3)).astype(np.float32)
+    a[9, 0] = -50.0
+    data_case("actions", "actions_minus_50", _file(tmp, "act-m50", actions=a), ["'actions'", "action box", "-50"])
+    # -- damaged or implausible files (tracebacks before) --
+    data_case("damaged", "damaged_header", _damaged_header(tmp), ["'observations'", "damaged"])
+    data_case("damaged", "declared_2_40_rows", _file(
+        tmp, "huge", observations=lambda f, k: f.create_dataset(k, shape=(2 ** 40, 11), dtype="f4")),
+        ["'observations'", "declares shape", "stored"])
+    p = tmp / "truncated.hdf5"
+    write_d4rl(p, n=3000)
+    p.write_bytes(p.read_bytes()[: p.stat().st_size * 2 // 3])
+    data_case("damaged", "truncated", p, ["truncated"])
+    p = tmp / "not-hdf5.hdf5"
+    p.write_text("observations,actions\n1,2\n")
+    data_case("damaged", "not_hdf5", p, ["not a readable HDF5 file"])
+    p = tmp / "a-directory.hdf5"
+    p.mkdir()
+    data_case("damaged", "directory", p, ["is a directory"])
+    # -- shapes, lengths, keys, values --
+    data_case("shape", "rewards_2d", _file(tmp, "rew-2d", rewards=np.zeros((100, 2), np.float32)),
+              ["'rewards'", "1-d", "(100, 2)"])
+    data_case("shape", "observations_1d", _file(tmp, "obs-1d", observations=np.zeros(100, np.float32)),
+              ["'observations'", "2-d"])
+    data_case("shape", "timeouts_short", _file(tmp, "to-short", timeouts=np.zeros(90, bool)),
+              ["'timeouts'", "expected 100 rows", "found 90"])
+    data_case("shape", "actions_no_columns", _file(tmp, "act-0", actions=np.zeros((100, 0), np.float32)),
+              ["'actions'", "at least 1 column"])
+    data_case("shape", "missing_terminals", _file(tmp, "no-term", terminals=None), ["'terminals'", "missing"])
+    data_case("shape", "group_observations", _file(
+        tmp, "grp", observations=lambda f, k: f.create_group(k)), ["'observations'", "group"])
+    data_case("shape", "one_row", _file(tmp, "one-row", n=1), ["'observations'", "at least 2", "next row"])
+    p = tmp / "empty.hdf5"
+    with h5py.File(p, "w") as f:
+        for k, shape in {"observations": (0, 11), "actions": (0, 3), "rewards": (0,), "terminals": (0,)}.items():
+            f.create_dataset(k, data=np.zeros(shape, np.float32))
+    data_case("shape", "empty", p, ["'observations'", "empty"])
+    nxt = rng.normal(size=(100, 11)).astype(np.float32)
+    nxt[4, 4] = np.nan
+    data_case("values", "nan_next_observations", _file(tmp, "nan-next", next_observations=nxt),
+              ["'next_observations'", "finite", "row 4"])
+    data_case("values", "float64_beyond_float32", _file(
+        tmp, "big-obs", observations=np.full((100, 11), 1e300)), ["'observations'", "float32"])
+    # -- options (accepted silently or tracebacks before) --
+    arg_case("options", "steps_0", ["--steps", "0"], ["--steps 0", "integer >= 1"])
+    arg_case("options", "steps_minus_5", ["--steps=-5"], ["--steps -5", "integer >= 1"])
+    arg_case("options", "batch_size_0", ["--batch-size", "0"], ["--batch-size 0"])
+    arg_case("options", "seeds_comma", ["--seeds", ","], ["--seeds", "comma-separated integers"])
+    arg_case("options", "seeds_duplicate", ["--seeds", "0,0"], ["--seeds 0,0", "seed 0", "more than once"])
+    arg_case("options", "eval_episodes_0", ["--eval-episodes", "0"], ["--eval-episodes 0"])
+    assert "eval_episodes_0" in cases
+    arg_case("options", "alpha_negative", ["--alpha=-1"], ["--alpha -1", ">= 0"], algo="qdot")
+    arg_case("options", "expectile_1", ["--expectile", "1"], ["--expectile 1", "(0, 1)"])
+    arg_case("options", "discount_0", ["--discount", "0"], ["--discount 0", "(0, 1]"])
+    arg_case("options", "actor_lr_nan", ["--actor-lr", "nan"], ["--actor-lr nan", "> 0"])
+    arg_case("options", "eval_interval_not_multiple", ["--eval-interval", "15", "--steps-per-call", "10"],
+             ["--eval-interval 15", "--steps-per-call 10", "multiple"])
+    arg_case("options", "steps_per_call_0", ["--steps-per-call", "0"], ["--steps-per-call 0"])
+    arg_case("options", "hidden_dims_0", ["--hidden-dims", "0"], ["--hidden-dims 0"])
+    arg_case("options", "unknown_env", ["--env-id", "NoSuchEnv-v0"], ["NoSuchEnv-v0", "cannot be created"])
+    arg_case("options", "unknown_algo", ["--algo", "nope"], ["--algo nope", "unknown algorithm"])
+    # -- run directories --
+    afile = tmp / "a-file"
+    afile.write_text("x")
+    cases["workdir_is_file"] = ("rundir", _train(ok, afile), ["--workdir", str(afile), "is a file"], [])
+    cases["workdir_under_file"] = ("rundir", _train(ok, afile / "sub"), ["--workdir", str(afile), "is a file"],
+                                   [afile / "sub"])
+    notrun = tmp / "not-a-run"
+    notrun.mkdir()
+    cases["resume_not_a_run"] = ("rundir", ["train", "--resume", str(notrun)],
+                                 [str(notrun / "config.json"), "file not found"], [])
+    run = _fake_run(tmp, ok)
+    ckpt = (run / "checkpoint.msgpack").read_bytes()
+    bad_json = _copy_run(run, tmp / "bad-json", config_json=b'{"algo": "iql", "run": ')
+    cases["resume_config_not_json"] = ("rundir", ["train", "--resume", str(bad_json)],
+                                       [str(bad_json / "config.json"), "not valid JSON"], [])
+    no_key = _copy_run(run, tmp / "no-key", config_json=b'{"algo": "iql"}')
+    cases["eval_config_missing_key"] = ("rundir", ["eval", str(no_key)],
+                                        [str(no_key / "config.json"), "'run'", "missing"], [])
+    trunc = _copy_run(run, tmp / "trunc", checkpoint_msgpack=ckpt[: len(ckpt) // 2])
+    cases["resume_truncated_checkpoint"] = ("checkpoint", ["train", "--resume", str(trunc)],
+                                            [str(trunc / "checkpoint.msgpack"), "truncated"], [])
+    cases["eval_truncated_checkpoint"] = ("checkpoint", ["eval", str(trunc)],
+                                          [str(trunc / "checkpoint.msgpack"), "truncated"], [])
+    cases["eval_cmd_episodes_0"] = ("checkpoint", ["eval", str(run), "--episodes", "0"], ["--episodes 0"], [])
+    # -- optional packages --
+    cases["plot_without_matplotlib"] = ("extras", ["plot", "curves", str(run)], ["matplotlib", "qdot[experiments]"],
+                                        [])
+    cases["sweep_ray_without_ray"] = ("extras", ["sweep", "--algos", "iql", "--datasets", str(ok), "--seeds", "0",
+                                                 "--steps", "10", "--root", str(tmp / "sweep"), "--ray-address",
+                                                 "local"], ["ray", "qdot[experiments]"], [tmp / "sweep"])
+    return cases
+
+
+BLOCK = {"plot_without_matplotlib": ["matplotlib"], "sweep_ray_without_ray": ["ray"]}
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("bad")
+    cases = _corpus(tmp)
+    spec = {name: {"argv": argv, "block": BLOCK.get(name, [])} for name, (_, argv, _, _) in cases.items()}
+    (tmp / "cases.json").write_text(json.dumps(spec))
+    proc = subprocess.run([sys.executable, DRIVER, str(tmp / "cases.json"), str(tmp / "results.json")],
+                          capture_output=True, text=True, timeout=TIMEOUT, cwd=tmp)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return cases, json.loads((tmp / "results.json").read_text()), tmp
+
+
+def _assert_refused(name, result, needles, absent):
+    err = result["stderr"]
+    assert "Traceback" not in err + result["stdout"], (name, err)
+    assert result["code"] == 2, (name, result)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("qdot: error: "), (name, err)
+    for needle in needles:
+        assert needle in lines[0], (name, needle, lines[0])
+    for p in absent:
+        assert not Path(p).exists(), (name, f"{p} was created")
+
+
+CLASSES = ["dtype", "flags", "actions", "damaged", "shape", "values", "options", "rundir", "checkpoint", "extras"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cls", CLASSES)
+def test_malformed_input_is_one_clear_error(corpus, cls):
+    cases, results, _ = corpus
+    names = [n for n, c in cases.items() if c[0] == cls]
+    assert names
+    for name in names:
+        _, _, needles, absent = cases[name]
+        _assert_refused(name, results[name], needles, absent)
+
+
+@pytest.mark.slow
+def test_refused_run_leaves_existing_files_alone(corpus):
+    """A workdir that is a file is neither replaced nor written to; a refused resume keeps its files."""
+    cases, results, tmp = corpus
+    assert (tmp / "a-file").read_text() == "x"
+    assert (tmp / "trunc" / "config.json").read_bytes() == (tmp / "run" / "config.json").read_bytes()
+    assert not (tmp / "trunc" / "metrics.jsonl").exists()
+
+
+def _qdot(args, tmp, env=None):
+    return subprocess.run([QDOT, *args], capture_output=True, text=True, timeout=TIMEOUT, cwd=tmp,
+                          env={**os.environ, **(env or {})})
+
+
+@pytest.mark.slow
+def test_tyro_usage_errors_have_no_traceback(tmp_path):
+    ok = tmp_path / "ok.hdf5"
+    write_d4rl(ok, n=100)
+    proc = _qdot(_train(ok, tmp_path / "w", "--steps", "abc"), tmp_path)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr + proc.stdout
+    assert "--steps" in proc.stderr
+    assert not (tmp_path / "w").exists()
+
+
+@pytest.mark.slow
+def test_bad_file_from_the_installed_executable(tmp_path):
+    """The same refusal from the real executable (its own process), without the driver."""
+    p = _file(tmp_path, "int-obs", observations=np.ones((100, 11), np.int32))
+    proc = _qdot(_train(p, tmp_path / "w"), tmp_path)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert proc.returncode == 2 and len(lines) == 1 and "Traceback" not in proc.stderr
+    assert lines[0].startswith(f"qdot: error: {p}: key 'observations': expected floating-point numbers")
+    assert not (tmp_path / "w").exists()
+
+
+@pytest.mark.slow
+def test_env_id_is_used_for_a_file_without_one(tmp_path):
+    """--env-id on a file with no env_id attribute: the run trains and evaluates on that environment
+    (before, the option was never read and the run was refused with 'pass --env-id')."""
+    p = tmp_path / "plain.hdf5"
+    write_d4rl(p, n=300)
+    with h5py.File(p, "r") as f:
+        assert "env_id" not in f.attrs
+    w = tmp_path / "run"
+    proc = _qdot(_train(p, w, "--steps", "20", "--eval-interval", "20", "--steps-per-call", "20"), tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    cfg = json.loads((w / "config.json").read_text())
+    final = json.loads((w / "final.json").read_text())
+    assert cfg["data"]["env_id"] == final["env_id"] == "Hopper-v5"
+    evals = [json.loads(x) for x in (w / "evaluations.jsonl").read_text().splitlines()]
+    assert [e["step"] for e in evals] == [20] and len(evals[0]["returns"]) == 1
+    assert final["steps"] == 20 and np.isfinite(final["return"])
+
+
+@pytest.mark.fast
+def test_env_id_overrides_the_file_and_the_registry(tmp_path, data_dir):
+    from qdot.data import load_dataset
+
+    p = tmp_path / "x.hdf5"
+    write_d4rl(p, n=100, attrs={"env_id": "Walker2d-v5"})
+    assert load_dataset(str(p), check_env=False).env_id == "Walker2d-v5"
+    assert load_dataset(str(p), env_id="Hopper-v5", check_env=False).env_id == "Hopper-v5"
+    (data_dir / "d4rl").mkdir(parents=True)
+    write_d4rl(data_dir / "d4rl" / "hopper-medium-v2.hdf5", n=100)
+    assert load_dataset("hopper-medium-v2", check_env=False).env_id == "Hopper-v4"
+    assert load_dataset("hopper-medium-v2", env_id="Hopper-v5", check_env=False).env_id == "Hopper-v5"
