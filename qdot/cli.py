@@ -8,7 +8,9 @@
     qdot data list
     qdot sweep --algos qdot,iql --datasets ID,... --seeds 0,1,2 --grid alpha=1,5,20 --steps N [--ray-address A] [-- TRAIN ARGS]
     qdot table RUNS... [--out results/table]
-    qdot plot {transport RUNS... | alpha SWEEP | curves RUNS...} [--out FILE.png]
+    qdot plot {transport RUNS... | alpha SWEEP | curves RUNS... | profile RUNS...} [--out FILE.png]
+    qdot export RUN [--format onnx|npz] [--out FILE]
+    qdot check RUN [--convexity-tol X --hessian-tol X --ot-tol X --max-outside-frac X]
 
 Bad input (a missing or malformed dataset, a wrong run directory) prints one ``qdot: error:`` line
 naming the file, the key and what was expected, and exits with status 2, without a traceback.
@@ -94,6 +96,8 @@ def cmd_train(argv: list[str]) -> None:
 def _print_final(final: dict) -> None:
     score = final["normalized_score"]
     score_s = "n/a (no reference returns)" if score is None else f"{score:.1f}"
+    if score is not None and final.get("data_normalized_return") is not None:
+        score_s += f" (the data's own: {final['data_normalized_return']:.1f})"
     print(f"{final['algo']} on {final['dataset']} (seed {final['seed']}, {final['steps']} steps): "
           f"normalized score {score_s}, return {final['return']:.1f}")
 
@@ -262,10 +266,42 @@ def cmd_plot(argv: list[str]) -> None:
     print(f"wrote {path}")
 
 
+@dataclasses.dataclass
+class ExportArgs:
+    workdir: tyro.conf.Positional[str]
+    """Run directory."""
+    format: str = "onnx"
+    """onnx (through jax2onnx; needs qdot[export]) or npz (weights for qdot.export.numpy_policy)."""
+    out: Optional[str] = None
+    """Output file (default: <run>/policy.<format>)."""
+
+
+def cmd_export(argv: list[str]) -> None:
+    from qdot.export import export_run
+
+    a = tyro.cli(ExportArgs, args=argv, prog="qdot export")
+    print(f"wrote {export_run(a.workdir, a.format, a.out)}")
+
+
+def cmd_check(argv: list[str]) -> None:
+    from qdot.check import CheckConfig, check_run, format_report
+
+    if not argv or argv[0].startswith("-"):
+        if any(x in ("-h", "--help") for x in argv):
+            tyro.cli(CheckConfig, args=["--help"], prog="qdot check RUN",
+                     description="Certify a Q-DOT map on its dataset (convexity, Hessian, exact OT); exit 1 on failure.")
+        raise DataError("usage: qdot check RUN [options] (qdot check --help)")
+    cfg = tyro.cli(CheckConfig, args=argv[1:], prog="qdot check RUN")
+    out = check_run(argv[0], cfg)
+    print(format_report(out))
+    if not out["passed"]:
+        sys.exit(1)
+
+
 def main(argv: Optional[list[str]] = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     commands = {"train": cmd_train, "eval": cmd_eval, "data": cmd_data, "sweep": cmd_sweep,
-                "table": cmd_table, "plot": cmd_plot}
+                "table": cmd_table, "plot": cmd_plot, "export": cmd_export, "check": cmd_check}
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
         print(USAGE)
         sys.exit(0 if argv and argv[0] in ("-h", "--help") else 2)
