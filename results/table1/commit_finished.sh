@@ -8,7 +8,7 @@ added=0
 for f in $(find results/table1/runs results/table1/alpha -name final.json 2>/dev/null | sort); do
   d=$(dirname "$f")
   case "$d" in
-    results/table1/runs/qdot/*-medium-replay-v5/default/s0) ;;
+    results/table1/runs/qdot/*-medium-replay-v5/default/s0) git add -f "$d/checkpoint.msgpack" ;;
     *) rm -f "$d/checkpoint.msgpack" ;;
   esac
   git add "$d"
