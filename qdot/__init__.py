@@ -9,7 +9,7 @@ Layout (data -> networks -> agents -> training and evaluation -> experiments):
 * :mod:`qdot.cli`       the ``qdot`` command.
 """
 
-__version__ = "0.1.0"
+from qdot._version import __version__
 
 
 def load_run(workdir):

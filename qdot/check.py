@@ -30,8 +30,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from qdot.data.transitions import DataError
-from qdot.training.loggers import require
+from qdot.errors import DataError
+from qdot.errors import require
 
 ACTION_LOW, ACTION_HIGH = -1.0, 1.0
 

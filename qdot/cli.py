@@ -27,7 +27,7 @@ from typing import Optional
 
 import tyro
 
-from qdot.data.transitions import DataError
+from qdot.errors import DataError
 from qdot.errors import ConfigError, QdotError, require
 
 USAGE = __doc__.split("\n\n")[1]

@@ -4,7 +4,7 @@ was expected.
 
 * :class:`QdotError`       the base class (``except QdotError`` catches every refusal);
 * :class:`ConfigError`     a bad option or argument (``--steps 0``, ``--seeds 0,0``, ...);
-* ``DataError``            bad dataset or run-directory input (``qdot.data.transitions.DataError``);
+* :class:`DataError`       bad dataset or run-directory input;
 * :class:`DivergenceError` training produced non-finite losses or parameters.
 
 This module imports nothing from qdot, so every layer can use it.
@@ -19,6 +19,10 @@ class QdotError(Exception):
     """An input qdot refuses. The message names the file or option, the key and what was expected."""
 
 
+class DataError(QdotError):
+    """Bad dataset input. The message names the file, the key and what was expected."""
+
+
 class ConfigError(QdotError):
     """A bad command-line option or configuration value."""
 
@@ -28,10 +32,12 @@ class DivergenceError(QdotError):
 
 
 def require(module: str, extra: str = "experiments", what: str = ""):
-    """Import an optional dependency, or raise a :class:`QdotError` naming the extra to install."""
+    """Import an optional dependency, or raise a :class:`QdotError` naming the extra to install.
+
+    The one helper for optional packages (plots, Ray, loggers, export, check)."""
     try:
         return importlib.import_module(module)
     except ImportError as err:
         who = f"{what} needs" if what else "this needs"
-        raise QdotError(f"{who} the Python package '{module}', which cannot be imported ({err}); "
+        raise QdotError(f"{who} the Python package '{module.split('.')[0]}', which cannot be imported ({err}); "
                         f"install it with pip install 'qdot[{extra}]'") from None

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from qdot.training.loggers import require
+from qdot.errors import require
 
 FORMATS = ("onnx", "npz")
 FORWARD = ("x = (obs - obs_mean) / obs_std; x = relu(x @ W_i + b_i) for i < n_layers - 1; "
@@ -103,7 +103,7 @@ def onnx_policy(onnx_path):
 def export_run(run_dir, fmt: str = "onnx", out=None) -> Path:
     """Write the run's policy as ``fmt`` to ``out`` (default ``<run>/policy.<fmt>``)."""
     import qdot
-    from qdot.data.transitions import DataError
+    from qdot.errors import DataError
 
     if fmt not in FORMATS:
         raise DataError(f"--format {fmt}: unknown export format (expected one of {', '.join(FORMATS)})")

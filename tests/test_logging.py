@@ -171,12 +171,12 @@ def test_resumed_run_logs_every_step_once(data, tmp_path, monkeypatch):
 
 @pytest.mark.fast
 def test_backend_names_and_missing_package(tmp_path, monkeypatch):
-    from qdot.data.transitions import DataError
+    from qdot.errors import DataError, QdotError
 
     assert loggers.parse_backends("tensorboard") == ["jsonl", "tensorboard"]
     assert loggers.parse_backends("jsonl,wandb,wandb") == ["jsonl", "wandb"]
     with pytest.raises(DataError, match="unknown backend"):
         loggers.parse_backends("jsonl,mlflow")
     monkeypatch.setitem(sys.modules, "tensorboardX", None)  # as if not installed
-    with pytest.raises(DataError, match=r"pip install 'qdot\[logging\]'"):
+    with pytest.raises(QdotError, match=r"pip install 'qdot\[logging\]'"):
         loggers.open_loggers("tensorboard", tmp_path)

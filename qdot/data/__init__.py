@@ -1,6 +1,7 @@
 """Datasets: D4RL HDF5 and Minari readers, IQL preprocessing, the id registry, generation."""
 
 from qdot.data.loader import Dataset, load_dataset
-from qdot.data.transitions import DataError, Preprocessing, Transitions
+from qdot.data.transitions import Preprocessing, Transitions
+from qdot.errors import DataError
 
 __all__ = ["DataError", "Dataset", "Preprocessing", "Transitions", "load_dataset"]

@@ -15,8 +15,8 @@ from typing import Optional
 import h5py
 import numpy as np
 
+from qdot.errors import DataError
 from qdot.data.transitions import (
-    DataError,
     Preprocessing,
     Transitions,
     check_finite,

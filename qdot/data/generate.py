@@ -24,7 +24,7 @@ import jax
 import numpy as np
 
 from qdot.data import policies, registry
-from qdot.data.transitions import DataError
+from qdot.errors import DataError
 
 #: D4RL's datasets hold 1M transitions.
 DEFAULT_SIZE = 1_000_000
@@ -176,7 +176,7 @@ def make_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[i
     import gymnasium as gym
     import mujoco
 
-    from qdot import __version__
+    from qdot._version import __version__
 
     spec = registry.resolve(dataset_id, data_dir)
     if not spec.generated:

@@ -9,9 +9,9 @@ from typing import Optional
 import numpy as np
 
 from qdot.data import d4rl, minari, registry
+from qdot.errors import DataError
 from qdot.data.transitions import (
     ACTION_CLIP_EPS,
-    DataError,
     Preprocessing,
     Transitions,
     clip_actions,

@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from qdot import envs
-from qdot.data.transitions import DataError, Transitions, check_finite
+from qdot.data.transitions import Transitions, check_finite
+from qdot.errors import DataError
 
 METADATA_KEYS = ("dataset_id", "minari_version", "observation_space", "action_space", "data_format")
 

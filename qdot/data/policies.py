@@ -59,7 +59,7 @@ def _template(env_id: str):
 
 def load_policy(env_id: str, which: str, root: Path = POLICY_ROOT):
     """(actor module, params) of a shipped policy ('medium' or 'expert')."""
-    from qdot.data.transitions import DataError
+    from qdot.errors import DataError
 
     path = policy_dir(env_id, root) / f"{which}.msgpack"
     if not path.exists():

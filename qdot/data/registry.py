@@ -135,7 +135,7 @@ def domain_of_env(env_id: Optional[str]) -> str:
 
 def resolve(id_or_path: str, data_dir_override: Optional[str | Path] = None) -> DatasetSpec:
     """Map a dataset id or a path to its :class:`DatasetSpec` (the file need not exist yet)."""
-    from qdot.data.transitions import DataError
+    from qdot.errors import DataError
 
     root = data_dir(data_dir_override)
     m = _LOCO_RE.match(id_or_path)

@@ -12,7 +12,7 @@ from typing import Literal, Optional
 
 import numpy as np
 
-from qdot.errors import QdotError
+from qdot.errors import DataError
 
 #: IQL clips dataset actions to +-(1 - ACTION_CLIP_EPS) so that log-probabilities stay finite.
 ACTION_CLIP_EPS = 1e-5
@@ -22,10 +22,6 @@ TRAJECTORY_SPLIT_TOL = 1e-6
 LOCOMOTION_RETURN_RANGE = 1000.0
 #: IQL shifts AntMaze rewards by this amount (0/1 rewards become -1/0).
 ANTMAZE_REWARD_SHIFT = -1.0
-
-
-class DataError(QdotError):
-    """Bad dataset input. The message names the file, the key and what was expected."""
 
 
 RewardTransform = Literal["auto", "locomotion_scale", "antmaze_shift", "none"]

@@ -28,9 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from qdot.data.transitions import DataError
+from qdot.errors import DataError
 from qdot.experiments.runs import find_runs
-from qdot.training.loggers import require
+from qdot.errors import require
 
 #: The aggregates, in the order of the table.
 AGGREGATES = ("iqm", "mean", "median", "optimality_gap")

@@ -25,7 +25,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Optional
 
-SINGLE_THREAD_XLA = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+from qdot.xla import SINGLE_THREAD_XLA
+
 BENCHMARK = Path(__file__).resolve().parents[2] / "benchmarks" / "results" / "throughput.json"
 
 

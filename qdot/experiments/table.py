@@ -97,7 +97,7 @@ def render(t: dict, fmt: str = "markdown") -> str:
 def write_table(paths, out: str) -> tuple[Path, Path]:
     t = collect(paths)
     if not t["cells"]:
-        from qdot.data.transitions import DataError
+        from qdot.errors import DataError
 
         raise DataError(f"{', '.join(map(str, paths))}: no finished runs (directories with final.json) found")
     md, tex = Path(out).with_suffix(".md"), Path(out).with_suffix(".tex")

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from flax import serialization
 
-from qdot.data.transitions import DataError
+from qdot.errors import DataError
 
 CHECKPOINT_NAME = "checkpoint.msgpack"
 

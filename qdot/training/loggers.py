@@ -33,22 +33,11 @@ import uuid
 from pathlib import Path
 from typing import Optional, Protocol
 
-from qdot.data.transitions import DataError
+from qdot.errors import DataError, require
 
 BACKENDS = ("jsonl", "tensorboard", "wandb")
 #: The evaluation fields sent to TensorBoard and W&B.
 EVAL_SCALARS = ("return", "normalized_score")
-
-
-def require(module: str, extra: str, what: str):
-    """Import an optional package, or stop with qdot's error naming the extra that installs it."""
-    import importlib
-
-    try:
-        return importlib.import_module(module)
-    except ImportError as err:
-        raise DataError(f"{what} needs the Python package '{module.split('.')[0]}', which cannot be imported "
-                        f"({err}); install it with pip install 'qdot[{extra}]'") from None
 
 
 class Logger(Protocol):

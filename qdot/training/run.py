@@ -30,10 +30,12 @@ from typing import Optional
 import jax
 import numpy as np
 
-from qdot import __version__, agents
+from qdot import agents
+from qdot._version import __version__
 from qdot.data import generate, registry
 from qdot.data.loader import Dataset, action_bounds, load_dataset
-from qdot.data.transitions import DataError, Preprocessing
+from qdot.data.transitions import Preprocessing
+from qdot.errors import DataError
 from qdot.training import checkpoint, evaluation, loggers, loop
 from qdot.training.config import RunConfig
 from qdot.errors import ConfigError

@@ -56,7 +56,7 @@ from typing import Optional, Sequence
 import gymnasium as gym
 import numpy as np
 
-from qdot.data.transitions import DataError
+from qdot.errors import DataError
 
 ROBOTICS_HINT = "pip install 'qdot[robotics]'"
 #: D4RL's maze cells are 4 units wide (``maze_size_scaling``).
