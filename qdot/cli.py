@@ -59,6 +59,8 @@ def _guess_domain(dataset: str, data_dir: Optional[str], env_id: Optional[str] =
 
 def cmd_train(argv: list[str]) -> None:
     from qdot import agents
+    from qdot.behaviour import make
+    from qdot.training import validate
     from qdot.training.config import DEFAULT_DATASET, RunConfig
     from qdot.training.run import preset_config, resume_run, train_seeds
 
@@ -82,6 +84,10 @@ def cmd_train(argv: list[str]) -> None:
                       description=f"Train an agent ({algo} hyperparameters shown, with the {domain} preset). "
                                   f"`qdot train --resume DIR` continues a killed run.")
     seeds = parsed.run.seed_list()
+    # refuse bad options before anything is made; then make a missing generated dataset (first use)
+    validate.validate_run(parsed.run, seeds)
+    validate.validate_agent(parsed.agent)
+    make.ensure_dataset(parsed.run.dataset, parsed.run.data_dir, progress=parsed.run.progress)
     finals = train_seeds(parsed.run, seeds, parsed.agent, command=command, seed_layout=parsed.run.seed_layout)
     for final in finals:
         _print_final(final)
@@ -149,7 +155,8 @@ class InfoArgs:
 
 
 def cmd_data(argv: list[str]) -> None:
-    from qdot.data import generate, registry
+    from qdot.behaviour import make
+    from qdot.data import registry
     from qdot.data.info import dataset_info, format_info
 
     if not argv or argv[0] not in ("make", "info", "list"):
@@ -160,21 +167,19 @@ def cmd_data(argv: list[str]) -> None:
         if a.format not in ("d4rl", "minari", "minari-arrow"):
             raise DataError(f"--format {a.format!r}: expected d4rl, minari or minari-arrow")
         if a.format == "d4rl":
-            print(generate.make_dataset(a.dataset, a.data_dir, seed=a.seed, size=a.size, force=a.force))
+            print(make.make_dataset(a.dataset, a.data_dir, seed=a.seed, size=a.size, force=a.force))
         else:
-            print(generate.make_minari_dataset(a.dataset, a.data_dir, seed=a.seed, size=a.size, force=a.force,
-                                               data_format="arrow" if a.format == "minari-arrow" else "hdf5"))
+            print(make.make_minari_dataset(a.dataset, a.data_dir, seed=a.seed, size=a.size, force=a.force,
+                                           data_format="arrow" if a.format == "minari-arrow" else "hdf5"))
     elif sub == "info":
         a = tyro.cli(InfoArgs, args=rest, prog="qdot data info")
         print(format_info(dataset_info(a.dataset, a.data_dir)))
     else:
         root = registry.data_dir(_peek(rest, "--data-dir")["data_dir"])
         print(f"data folder: {root}")
-        from qdot.data import policies
-
         for ds in registry.known_ids():
             spec = registry.resolve(ds, root)
-            makeable = spec.generated and ("-random-v5" in ds or policies.shipped(spec.env_id) is not None)
+            makeable = make.can_make(spec)
             here = "local" if spec.path.exists() else ("can be made (qdot data make)" if makeable else
                                                        ("needs a shipped behaviour policy" if spec.generated
                                                         else "absent (download the D4RL file)"))

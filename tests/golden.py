@@ -77,12 +77,12 @@ def agent_hashes() -> dict:
 
 
 def dataset_hashes() -> dict:
-    from qdot.data import generate
+    from qdot.behaviour import make
 
     out = {}
     with tempfile.TemporaryDirectory() as d:
         for ds in DATASETS:
-            path = generate.make_dataset(ds, d, size=DATASET_SIZE)
+            path = make.make_dataset(ds, d, size=DATASET_SIZE)
             out[ds] = hashlib.sha256(Path(path).read_bytes()).hexdigest()
     return out
 

@@ -10,7 +10,7 @@ import pytest
 
 from qdot.agents import advw
 from qdot.cli import main
-from qdot.data.generate import make_dataset
+from qdot.behaviour.make import make_dataset
 
 SMALL = dict(hidden_dims=(32, 32), disc_hidden_dims=(32, 32))
 

@@ -6,7 +6,7 @@ import shutil
 import numpy as np
 import pytest
 
-from qdot.data.behaviour import BehaviourConfig, replay_actions, train_behaviour
+from qdot.behaviour.train import BehaviourConfig, replay_actions, train_behaviour
 
 SMALL = dict(env_id="Hopper-v5", learning_starts=200, update_every=50, batch_size=32,
              snapshot_every=200, state_every=200, eval_episodes=1)
@@ -35,14 +35,15 @@ def test_behaviour_training_resumes_exactly(tmp_path):
 def test_ship_policies_and_make_every_kind(tmp_path):
     import h5py
 
-    from qdot.data import load_dataset, policies
-    from qdot.data.generate import make_dataset
+    from qdot.behaviour import ship
+    from qdot.behaviour.make import make_dataset
+    from qdot.data import load_dataset
     from qdot.training.config import RunConfig
     from qdot.training.run import config_from_dict, train_and_evaluate
 
     run = train_behaviour(BehaviourConfig(total_steps=600, **SMALL), tmp_path / "sac", log=lambda m: None)
     root = tmp_path / "policies"
-    meta = policies.ship(run, "Hopper-v5", root=root, episodes=3)
+    meta = ship.ship(run, "Hopper-v5", root=root, episodes=3)
     assert meta["expert_step"] == 600 and meta["medium_step"] in (200, 400)
     # medium is chosen on the re-measured returns of the candidates, not on the snapshot evaluations
     cands = {c["step"]: c for c in meta["medium_candidates"]}
@@ -51,7 +52,7 @@ def test_ship_policies_and_make_every_kind(tmp_path):
     assert meta["medium_step"] == min(cands, key=lambda s: abs(cands[s]["deterministic"] - target))
     assert meta["medium_return_deterministic"] == cands[meta["medium_step"]]["deterministic"]
     with pytest.raises(ValueError, match="medium_criterion"):
-        policies.ship(run, "Hopper-v5", root=tmp_path / "other", episodes=1, medium_criterion="best")
+        ship.ship(run, "Hopper-v5", root=tmp_path / "other", episodes=1, medium_criterion="best")
     assert (root / "Hopper-v5" / "expert.msgpack").exists()
     data = tmp_path / "data"
     sizes = {}
@@ -84,7 +85,7 @@ def test_resume_restores_the_full_physics_state():
     (MuJoCo's solver warm start is part of the state), which shows this check can fail."""
     import gymnasium as gym
 
-    from qdot.data.behaviour import _integration_state, _set_integration_state
+    from qdot.behaviour.train import _integration_state, _set_integration_state
 
     actions = np.random.default_rng(0).uniform(-1, 1, (300, 6))
 

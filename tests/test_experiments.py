@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from qdot.data.generate import make_dataset
+from qdot.behaviour.make import make_dataset
 from qdot.experiments import plots, table
 from qdot.experiments.runs import find_runs, mean_stderr
 from qdot.experiments.sweep import SweepConfig, jobs, pick_layout, run_sweep

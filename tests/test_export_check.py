@@ -11,7 +11,7 @@ import pytest
 import qdot
 from qdot.cli import main
 from qdot.data import load_dataset
-from qdot.data.generate import make_dataset
+from qdot.behaviour.make import make_dataset
 
 TINY = ["--hidden-dims", "32", "32"]
 

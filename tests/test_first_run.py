@@ -7,15 +7,16 @@ import numpy as np
 import pytest
 
 from qdot.cli import main
-from qdot.data import generate, load_dataset, registry
+from qdot.behaviour import make
+from qdot.data import load_dataset, registry
 from qdot.training import config, run as run_mod
 
 
 @pytest.mark.fast
 def test_progress_callback_leaves_the_bytes_unchanged(tmp_path):
     seen = []
-    a = generate.make_dataset("hopper-random-v5", tmp_path / "a", seed=2, size=2500)
-    b = generate.make_dataset("hopper-random-v5", tmp_path / "b", seed=2, size=2500,
+    a = make.make_dataset("hopper-random-v5", tmp_path / "a", seed=2, size=2500)
+    b = make.make_dataset("hopper-random-v5", tmp_path / "b", seed=2, size=2500,
                               progress=lambda done, total: seen.append((done, total)))
     assert hashlib.sha256(a.read_bytes()).hexdigest() == hashlib.sha256(b.read_bytes()).hexdigest()
     assert seen == [(1000, 2500), (2000, 2500), (2500, 2500)]
@@ -24,7 +25,7 @@ def test_progress_callback_leaves_the_bytes_unchanged(tmp_path):
 @pytest.mark.slow
 def test_default_dataset_is_made_on_first_use_and_the_final_line_shows_the_datas_score(tmp_path, monkeypatch, capsys):
     assert config.DEFAULT_DATASET == "hopper-medium-v5"
-    real = generate.make_dataset
+    real = make.make_dataset
     calls = []
 
     def small(dataset_id, data_dir=None, progress=None, **kw):  # 1M steps would take minutes
@@ -34,7 +35,7 @@ def test_default_dataset_is_made_on_first_use_and_the_final_line_shows_the_datas
         path.rename(target)
         return target
 
-    monkeypatch.setattr(generate, "make_dataset", small)
+    monkeypatch.setattr(make, "make_dataset", small)
     main(["train", "--algo", "bc", "--data-dir", str(tmp_path), "--steps", "100", "--eval-interval", "100",
           "--eval-episodes", "1", "--steps-per-call", "100", "--workdir", str(tmp_path / "run"),
           "--hidden-dims", "32", "32"])

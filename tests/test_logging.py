@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from qdot.cli import main
-from qdot.data.generate import make_dataset
+from qdot.behaviour.make import make_dataset
 from qdot.training import loggers
 from qdot.training.run import read_jsonl, resume_run
 

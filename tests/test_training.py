@@ -15,7 +15,7 @@ import pytest
 
 import qdot
 from qdot.cli import main
-from qdot.data.generate import make_dataset
+from qdot.behaviour.make import make_dataset
 from qdot.training.config import RunConfig
 from qdot.training.run import config_from_dict, train_and_evaluate
 

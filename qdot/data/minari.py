@@ -232,7 +232,7 @@ def write_dataset(dataset_id: str, episodes, env_id: str, ref_min: float, ref_ma
         ds = minari.create_dataset_from_buffers(
             dataset_id, list(episodes), env=spec, observation_space=raw_env.observation_space,
             action_space=raw_env.action_space, algorithm_name=(extra_metadata or {}).get("algorithm_name"),
-            author="qdot", author_email="-", code_permalink="qdot.data.generate.make_minari_dataset",
+            author="qdot", author_email="-", code_permalink="qdot.behaviour.make.make_minari_dataset",
             ref_min_score=float(ref_min), ref_max_score=float(ref_max), description=description or None,
             data_format=data_format)
     finally:

@@ -32,7 +32,7 @@ import numpy as np
 
 from qdot import agents
 from qdot._version import __version__
-from qdot.data import generate, registry
+from qdot.data import registry
 from qdot.data.loader import Dataset, action_bounds, load_dataset
 from qdot.data.transitions import Preprocessing
 from qdot.errors import DataError
@@ -89,20 +89,6 @@ def provenance(command: Optional[str] = None) -> dict:
     }
 
 
-def _make_dataset_with_progress(spec, run: RunConfig) -> None:
-    """Make a generated dataset, with a rich progress bar (environment steps, ETA) when enabled."""
-    if not run.progress:
-        generate.make_dataset(spec.id, run.data_dir)
-        return
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    with Progress(TextColumn("[bold]making {task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("env steps"), TimeRemainingColumn()) as bar:
-        task = bar.add_task(spec.id, total=None)
-        generate.make_dataset(spec.id, run.data_dir,
-                              progress=lambda done, total: bar.update(task, completed=done, total=total))
-
-
 def dataset_normalized_return(dataset: Dataset) -> Optional[float]:
     """The mean normalised return of the dataset's own trajectories (what its behaviour policy scored)."""
     t = dataset.transitions
@@ -112,19 +98,8 @@ def dataset_normalized_return(dataset: Dataset) -> Optional[float]:
 
 
 def open_dataset(run: RunConfig) -> Dataset:
-    """Load the run's dataset; a missing generated dataset (random, or of a shipped behaviour policy)
-    is made first."""
-    from qdot.data import policies
-
-    spec = registry.resolve(run.dataset, run.data_dir)
-    if spec.generated and not spec.path.exists() and (
-            "-random-" in spec.id or policies.shipped(spec.env_id) is not None):
-        print(f"making {spec.id} (first use) in {spec.path.parent} ...", file=sys.stderr)
-        try:
-            _make_dataset_with_progress(spec, run)
-        except OSError as err:
-            raise ConfigError(f"--data-dir {registry.data_dir(run.data_dir)}: cannot write {spec.path}: "
-                              f"{err.strerror or err}") from None
+    """Load the run's dataset. A generated dataset must exist already: ``qdot train`` makes a missing
+    one first (:func:`qdot.behaviour.make.ensure_dataset`)."""
     return load_dataset(run.dataset, run.preprocessing, run.data_dir, run.env_id)
 
 

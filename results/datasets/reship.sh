@@ -8,7 +8,7 @@ cd "$(dirname "$0")/../.."
 ENV=$1; ENV_ID=$2
 export XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 PY=.venv/bin/python
-taskset -c 0 $PY -m qdot.data.policies behaviour/$ENV $ENV_ID 2>&1 | grep -v settotalmass | tee behaviour/$ENV/ship.log
+taskset -c 0 $PY -m qdot.behaviour.ship behaviour/$ENV $ENV_ID 2>&1 | grep -v settotalmass | tee behaviour/$ENV/ship.log
 MAKE=".venv/bin/qdot data make"
 (taskset -c 0 $MAKE $ENV-medium-v5 --force && taskset -c 0 $MAKE $ENV-medium-replay-v5 --force) &
 (taskset -c 1 $MAKE $ENV-expert-v5 --force && taskset -c 1 $MAKE $ENV-random-v5 --force) &

@@ -9,10 +9,10 @@ PY=.venv/bin/python
 STOP_STEP=${STOP_STEP:-400000}
 while ! grep -q "\"step\": $STOP_STEP," behaviour/halfcheetah/evals.jsonl; do sleep 10; done
 sleep 20  # let the state written at the same step land
-pkill -f "qdot.data.behaviour --env-id HalfCheetah-v5"
+pkill -f "qdot.behaviour.train --env-id HalfCheetah-v5"
 sleep 2
-if ! grep -q medium_candidates qdot/data/policies/HalfCheetah-v5/policies.json 2>/dev/null; then
-  taskset -c 0 $PY -m qdot.data.policies behaviour/halfcheetah HalfCheetah-v5 > behaviour/halfcheetah/ship.log 2>&1
+if ! grep -q medium_candidates qdot/behaviour/policies/HalfCheetah-v5/policies.json 2>/dev/null; then
+  taskset -c 0 $PY -m qdot.behaviour.ship behaviour/halfcheetah HalfCheetah-v5 > behaviour/halfcheetah/ship.log 2>&1
 fi
 for kind in medium medium-replay expert medium-expert; do
   taskset -c 0 $PY -m qdot.cli data make halfcheetah-$kind-v5

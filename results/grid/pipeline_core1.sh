@@ -5,8 +5,8 @@ set -u
 cd "$(dirname "$0")/../.."
 export XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 PY=.venv/bin/python
-if ! grep -q medium_candidates qdot/data/policies/Walker2d-v5/policies.json; then
-  taskset -c 1 $PY -m qdot.data.policies behaviour/walker2d Walker2d-v5 > behaviour/walker2d/ship.log 2>&1
+if ! grep -q medium_candidates qdot/behaviour/policies/Walker2d-v5/policies.json; then
+  taskset -c 1 $PY -m qdot.behaviour.ship behaviour/walker2d Walker2d-v5 > behaviour/walker2d/ship.log 2>&1
 fi
 for env in hopper walker2d; do
   for kind in medium medium-replay expert medium-expert; do

@@ -1,7 +1,7 @@
-"""Behaviour policies shipped inside the package, and how they are chosen from a SAC run.
+"""Choosing the behaviour policies from a SAC run and shipping them inside the package.
 
-``ship(run_dir, env_id)`` turns a behaviour run (``qdot.data.behaviour``) into
-``qdot/data/policies/<env_id>/``:
+``ship(run_dir, env_id)`` turns a behaviour run (:mod:`qdot.behaviour.train`) into
+``qdot/behaviour/policies/<env_id>/`` (read back by :mod:`qdot.behaviour.shipped`):
 
 * ``expert.msgpack``   the final SAC actor;
 * ``medium.msgpack``   the snapshot whose deterministic return is closest to one third of the
@@ -11,7 +11,7 @@
                        half-trained policy is too noisy to choose on (measured: Hopper's 280k
                        snapshot scored 1146 on 10 episodes, its stochastic rollouts average 2270);
 * ``replay_actions.npz`` the actions of the training run up to the medium snapshot, from which
-                       medium-replay is rebuilt by re-simulation (``behaviour.replay_actions``);
+                       medium-replay is rebuilt by re-simulation (``qdot.behaviour.train.replay_actions``);
 * ``policies.json``    steps, measured returns (expert and random over 100 episodes), the training
                        config and the versions.
 
@@ -25,17 +25,17 @@ import shutil
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
-from qdot.agents import sac
+from qdot.behaviour import sac
+from qdot.behaviour.shipped import POLICY_ROOT, REFERENCE_EPISODES, load_policy, policy_dir, random_returns
+from qdot.envs import rollout
 
-POLICY_ROOT = Path(__file__).resolve().parent / "policies"
-#: Reference returns are means over this many episodes (SPEC §6).
-REFERENCE_EPISODES = 100
-#: Seed offset of the reference-return episodes.
-REFERENCE_SEED_OFFSET = 20_000
+#: Seed offset (added to the behaviour run's seed) of every return measured when shipping: expert,
+#: medium candidates and random. Distinct from make.DATASET_REFERENCE_SEED_OFFSET; the shipped
+#: policies.json files were measured with it.
+SHIP_REFERENCE_SEED_OFFSET = 20_000
 #: Snapshots (closest to the target on their 10-episode evaluation) re-measured to choose medium.
 MEDIUM_CANDIDATES = 8
 #: How the medium snapshot is matched to a third of the expert's deterministic return:
@@ -44,37 +44,13 @@ MEDIUM_CANDIDATES = 8
 MEDIUM_CRITERIA = ("deterministic", "stochastic")
 
 
-def policy_dir(env_id: str, root: Path = POLICY_ROOT) -> Path:
-    return Path(root) / env_id
-
-
-def _template(env_id: str):
-    import gymnasium as gym
-
-    env = gym.make(env_id)
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    actor = sac.SquashedGaussianActor(tuple(sac.SACConfig().hidden_dims), act_dim)
-    return actor, actor.init(jax.random.PRNGKey(0), jnp.zeros((1, obs_dim)))
-
-
-def load_policy(env_id: str, which: str, root: Path = POLICY_ROOT):
-    """(actor module, params) of a shipped policy ('medium' or 'expert')."""
-    from qdot.errors import DataError
-
-    path = policy_dir(env_id, root) / f"{which}.msgpack"
-    if not path.exists():
-        raise DataError(f"{path}: file not found (no shipped {which} behaviour policy for {env_id}; "
-                        f"train one with `python -m qdot.data.behaviour --env-id {env_id}` and ship it)")
-    actor, template = _template(env_id)
-    return actor, serialization.from_bytes(template, path.read_bytes())
-
-
 def policy_returns(actor, params, env_id: str, episodes: int, seed: int, stochastic: bool) -> np.ndarray:
-    from qdot.training import evaluation
-
+    """Returns of ``episodes`` lockstep episodes (reset seeds ``rollout.episode_seeds(seed, episodes)``,
+    the seeds of an evaluation), deterministic tanh(mu) or stochastic (one key split per step)."""
+    seeds = rollout.episode_seeds(seed, episodes)
     if not stochastic:
         det = jax.jit(lambda o: sac.act(actor.apply, params, o))
-        return evaluation.evaluate(lambda o: np.asarray(det(o)), env_id, episodes, seed)
+        return rollout.lockstep_episodes(lambda o: np.asarray(det(o)), env_id, seeds)
     sample = jax.jit(lambda o, k: sac.act(actor.apply, params, o, k))
     state = {"key": jax.random.PRNGKey(seed)}
 
@@ -82,7 +58,7 @@ def policy_returns(actor, params, env_id: str, episodes: int, seed: int, stochas
         state["key"], k = jax.random.split(state["key"])
         return np.asarray(sample(o, k))
 
-    return evaluation.evaluate(policy, env_id, episodes, seed)
+    return rollout.lockstep_episodes(policy, env_id, seeds)
 
 
 def ship(run_dir, env_id: str, root: Path = POLICY_ROOT, episodes: int = REFERENCE_EPISODES,
@@ -92,8 +68,6 @@ def ship(run_dir, env_id: str, root: Path = POLICY_ROOT, episodes: int = REFEREN
     ``episodes`` is the sample size of every measured return (expert, random and each medium
     candidate, deterministic and stochastic); ``medium_criterion`` is one of ``MEDIUM_CRITERIA``.
     """
-    from qdot.data.generate import random_returns
-
     if medium_criterion not in MEDIUM_CRITERIA:
         raise ValueError(f"medium_criterion must be one of {MEDIUM_CRITERIA}, got {medium_criterion!r}")
     run_dir = Path(run_dir)
@@ -104,7 +78,7 @@ def ship(run_dir, env_id: str, root: Path = POLICY_ROOT, episodes: int = REFEREN
     out.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(run_dir / "policies" / f"step_{final_step:07d}.msgpack", out / "expert.msgpack")
     actor, expert = load_policy(env_id, "expert", root)
-    seed = cfg["seed"] + REFERENCE_SEED_OFFSET
+    seed = cfg["seed"] + SHIP_REFERENCE_SEED_OFFSET
     expert_det = policy_returns(actor, expert, env_id, episodes, seed, stochastic=False)
     expert_sto = policy_returns(actor, expert, env_id, episodes, seed, stochastic=True)
     target = expert_det.mean() / 3.0
@@ -122,7 +96,7 @@ def ship(run_dir, env_id: str, root: Path = POLICY_ROOT, episodes: int = REFEREN
     np.savez_compressed(out / "replay_actions.npz", actions=actions)
     rnd = random_returns(env_id, episodes, seed)
     meta = {
-        "env_id": env_id, "algorithm": "SAC (qdot.agents.sac)", "training": cfg,
+        "env_id": env_id, "algorithm": "SAC (qdot.behaviour.sac)", "training": cfg,
         "expert_step": final_step, "medium_step": medium["step"],
         "medium_snapshot_return": medium["snapshot_return"],
         "medium_criterion": medium_criterion,
@@ -138,16 +112,11 @@ def ship(run_dir, env_id: str, root: Path = POLICY_ROOT, episodes: int = REFEREN
     return meta
 
 
-def shipped(env_id: str, root: Path = POLICY_ROOT) -> dict | None:
-    p = policy_dir(env_id, root) / "policies.json"
-    return json.loads(p.read_text()) if p.exists() else None
-
-
 def main(argv=None) -> None:
-    """``python -m qdot.data.policies RUN_DIR ENV_ID [--criterion stochastic]``: ship a behaviour run."""
+    """``python -m qdot.behaviour.ship RUN_DIR ENV_ID [--criterion stochastic]``: ship a behaviour run."""
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m qdot.data.policies", description=main.__doc__)
+    ap = argparse.ArgumentParser(prog="python -m qdot.behaviour.ship", description=main.__doc__)
     ap.add_argument("run_dir")
     ap.add_argument("env_id")
     ap.add_argument("--criterion", choices=MEDIUM_CRITERIA, default="deterministic")

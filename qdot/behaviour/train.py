@@ -1,5 +1,7 @@
 """Training the behaviour policies of the generated datasets (SAC on Gymnasium MuJoCo ``-v5``).
 
+    python -m qdot.behaviour.train --env-id Hopper-v5     # writes behaviour/hopper/; resumes there
+
 ``train_behaviour(env_id, out_dir, ...)`` writes into ``out_dir``:
 
 * ``policies/step_<N>.msgpack``  actor parameters every ``snapshot_every`` steps (small; shipped);
@@ -29,8 +31,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
-from qdot.agents import sac
-from qdot.training import evaluation
+from qdot.behaviour import sac
+from qdot.envs import rollout
 
 BUFFER_KEYS = ("observations", "actions", "rewards", "masks", "next_observations")
 
@@ -85,10 +87,8 @@ def replay_actions(env_id: str, actions: np.ndarray, seed: int) -> dict[str, np.
     """
     import gymnasium as gym
 
-    from qdot.data.generate import rollout_steps
-
     actions = np.asarray(actions, np.float32)
-    out = rollout_steps(gym.make(env_id), lambda obs, i: actions[i], len(actions), seed)
+    out = rollout.rollout_steps(gym.make(env_id), lambda obs, i: actions[i], len(actions), seed)
     out["masks"] = 1.0 - out["terminals"].astype(np.float32)
     return out
 
@@ -201,8 +201,8 @@ def train_behaviour(cfg: BehaviourConfig, out_dir, log=print) -> Path:
             agent, key, metrics = train_block(agent, dev_buffer, step, key)
         if step % cfg.snapshot_every == 0 or step == cfg.total_steps:
             (out / "policies" / f"step_{step:07d}.msgpack").write_bytes(serialization.to_bytes(agent.actor.params))
-            returns = evaluation.evaluate(lambda o: np.asarray(det_act(agent.actor.params, o)), cfg.env_id,
-                                          cfg.eval_episodes, cfg.seed)
+            returns = rollout.lockstep_episodes(lambda o: np.asarray(det_act(agent.actor.params, o)), cfg.env_id,
+                                                rollout.episode_seeds(cfg.seed, cfg.eval_episodes))
             rec = {"step": step, "return_mean": float(returns.mean()), "return_std": float(returns.std()),
                    "episodes": cfg.eval_episodes, "wall_s": time.time() - t0,
                    **{k: float(v) for k, v in jax.device_get(metrics).items()}}

@@ -1,4 +1,4 @@
-"""Datasets qdot makes itself with D4RL's recipe on Gymnasium MuJoCo ``-v5`` tasks (SPEC §6).
+"""Datasets qdot makes itself with D4RL's recipe on Gymnasium MuJoCo ``-v5`` tasks.
 
 * random:        1M steps of uniform random actions;
 * medium:        1M steps of the stochastic medium SAC policy (about 1/3 of the expert's return);
@@ -7,7 +7,8 @@
                  shipped training actions from the training's reset seeds;
 * medium-expert: medium followed by expert.
 
-Behaviour policies come from :mod:`qdot.data.policies` (shipped inside the package). Files are
+Behaviour policies come from :mod:`qdot.behaviour.shipped` (shipped inside the package); every
+rollout is :func:`qdot.envs.rollout.rollout_steps`. Files are
 written in D4RL's layout (observations, actions, next_observations, rewards, terminals, timeouts,
 infos/qpos, infos/qvel) with the metadata as root attributes. The same id, size and seed give a
 byte-identical file: HDF5 object timestamps are off and no wall-clock time is stored.
@@ -17,92 +18,31 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Optional
 
 import h5py
-import jax
 import numpy as np
 
-from qdot.data import policies, registry
+from qdot.behaviour import shipped
+from qdot.behaviour.shipped import REFERENCE_EPISODES, random_returns, sac_policy, uniform_policy
+from qdot.data import registry
+from qdot.envs.rollout import rollout_steps
 from qdot.errors import DataError
 
 #: D4RL's datasets hold 1M transitions.
 DEFAULT_SIZE = 1_000_000
-#: Reference returns are the mean over this many episodes (SPEC §6).
-REFERENCE_EPISODES = 100
-#: Seed offset for the reference-return episodes, so they never share seeds with the data.
-REFERENCE_SEED_OFFSET = 10_000
+#: Seed offset (added to the dataset's seed) of the random reference return of a dataset made
+#: without shipped policies (with shipped policies, the reference returns are those measured when
+#: shipping, see ship.SHIP_REFERENCE_SEED_OFFSET). Its value fixes those files' bytes.
+DATASET_REFERENCE_SEED_OFFSET = 10_000
 #: Seed offsets of the policy rollouts of medium and expert (distinct from training seeds).
 ROLLOUT_SEED_OFFSET = {"medium": 30_000, "expert": 40_000}
-
-Policy = Callable[[np.ndarray, int], np.ndarray]
-
-
-def uniform_policy(env, seed: int) -> Policy:
-    rng = np.random.default_rng(seed)
-    low, high = env.action_space.low, env.action_space.high
-    return lambda obs, i: rng.uniform(low, high).astype(np.float32)
-
-
-def sac_policy(actor, params, seed: int) -> Policy:
-    """The stochastic SAC policy, one fresh key per step (fold_in of the step index)."""
-    from qdot.agents import sac
-
-    base = jax.random.PRNGKey(seed)
-    sample = jax.jit(lambda o, i: sac.act(actor.apply, params, o[None], jax.random.fold_in(base, i))[0])
-    return lambda obs, i: np.asarray(sample(np.asarray(obs, np.float32), i))
-
-
-def rollout_steps(env, policy: Policy, n_steps: int, seed: int, progress=None) -> dict[str, np.ndarray]:
-    """Exactly ``n_steps`` transitions; episode k is reset with ``seed + k``; ``progress(done, total)``
-    (optional) is called every 1000 steps and at the end."""
-    data = {k: [] for k in ("observations", "actions", "next_observations", "rewards", "terminals",
-                            "timeouts", "infos/qpos", "infos/qvel")}
-    episode = 0
-    obs, _ = env.reset(seed=seed)
-    for i in range(n_steps):
-        u = env.unwrapped
-        qpos, qvel = u.data.qpos.copy(), u.data.qvel.copy()
-        action = np.asarray(policy(obs, i), np.float32)
-        next_obs, reward, terminated, truncated, _ = env.step(action)
-        data["observations"].append(obs); data["actions"].append(action)
-        data["next_observations"].append(next_obs); data["rewards"].append(reward)
-        data["terminals"].append(terminated); data["timeouts"].append(truncated and not terminated)
-        data["infos/qpos"].append(qpos); data["infos/qvel"].append(qvel)
-        obs = next_obs
-        if progress is not None and ((i + 1) % 1000 == 0 or i + 1 == n_steps):
-            progress(i + 1, n_steps)
-        if terminated or truncated:
-            episode += 1
-            obs, _ = env.reset(seed=seed + episode)
-    dtypes = {"terminals": bool, "timeouts": bool}
-    return {k: np.asarray(v, dtype=dtypes.get(k, np.float32)) for k, v in data.items()}
-
 
 def close_last_episode(arrays: dict) -> dict:
     """D4RL marks the last row of a file as a time-out when the episode did not end there."""
     if len(arrays["terminals"]) and not (arrays["terminals"][-1] or arrays["timeouts"][-1]):
         arrays["timeouts"][-1] = True
     return arrays
-
-
-def episode_returns(env, policy: Policy, episodes: int, seed: int) -> np.ndarray:
-    out = []
-    for ep in range(episodes):
-        obs, _ = env.reset(seed=seed + ep)
-        total, done, i = 0.0, False, 0
-        while not done:
-            obs, r, term, trunc, _ = env.step(policy(obs, i))
-            total, done, i = total + float(r), term or trunc, i + 1
-        out.append(total)
-    return np.asarray(out)
-
-
-def random_returns(env_id: str, episodes: int = REFERENCE_EPISODES, seed: int = REFERENCE_SEED_OFFSET):
-    import gymnasium as gym
-
-    env = gym.make(env_id)
-    return episode_returns(env, uniform_policy(env, seed), episodes, seed)
 
 
 def write_d4rl_file(path: Path, arrays: dict[str, np.ndarray], attrs: dict) -> None:
@@ -124,14 +64,14 @@ def _kind(dataset_id: str) -> str:
 def reference_returns(env_id: str, seed: int, policy_root: Path) -> dict:
     """Random and expert returns of an environment: the shipped measurements when qdot's policies
     exist, else a fresh random measurement and D4RL's expert return (marked provisional)."""
-    meta = policies.shipped(env_id, policy_root)
+    meta = shipped.shipped(env_id, policy_root)
     if meta:
         return {"ref_min_score": meta["random_return"], "ref_max_score": meta["expert_return_deterministic"],
                 "ref_min_source": f"uniform random policy on {env_id}, mean of {meta['reference_episodes']} episodes",
                 "ref_max_source": f"qdot's SAC expert (step {meta['expert_step']}), deterministic, "
                                   f"mean of {meta['reference_episodes']} episodes"}
     env_name = env_id.split("-")[0].lower()
-    rnd = random_returns(env_id, REFERENCE_EPISODES, seed + REFERENCE_SEED_OFFSET)
+    rnd = random_returns(env_id, REFERENCE_EPISODES, seed + DATASET_REFERENCE_SEED_OFFSET)
     return {"ref_min_score": float(rnd.mean()),
             "ref_min_source": f"uniform random policy on {env_id}, mean of {REFERENCE_EPISODES} episodes",
             "ref_max_score": float(registry.D4RL_REF[env_name][1]),
@@ -145,17 +85,17 @@ def _collect(kind: str, env_id: str, size: int, seed: int, policy_root: Path, pr
     if kind == "random":
         return close_last_episode(rollout_steps(env, uniform_policy(env, seed), size, seed, progress)), {
             "behaviour_policy": "uniform random actions", "behaviour_policy_step": 0}
-    meta = policies.shipped(env_id, policy_root)
+    meta = shipped.shipped(env_id, policy_root)
     if meta is None:
-        policies.load_policy(env_id, "medium", policy_root)  # raises the clear "not shipped" error
+        shipped.load_policy(env_id, "medium", policy_root)  # raises the clear "not shipped" error
     if kind in ("medium", "expert"):
-        actor, params = policies.load_policy(env_id, kind, policy_root)
+        actor, params = shipped.load_policy(env_id, kind, policy_root)
         s = seed + ROLLOUT_SEED_OFFSET[kind]
         arrays = close_last_episode(rollout_steps(env, sac_policy(actor, params, s), size, s, progress))
         return arrays, {"behaviour_policy": f"SAC {kind} (stochastic)",
                         "behaviour_policy_step": meta[f"{kind}_step"]}
     if kind == "medium-replay":
-        with np.load(policies.policy_dir(env_id, policy_root) / "replay_actions.npz") as z:
+        with np.load(shipped.policy_dir(env_id, policy_root) / "replay_actions.npz") as z:
             actions = z["actions"]
         arrays = rollout_steps(env, lambda obs, i: actions[i], len(actions), meta["replay_seed"], progress)
         return close_last_episode(arrays), {"behaviour_policy": "SAC replay buffer up to the medium snapshot",
@@ -170,7 +110,7 @@ def _collect(kind: str, env_id: str, size: int, seed: int, policy_root: Path, pr
 
 
 def make_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[int] = None,
-                 force: bool = False, policy_root: Path = policies.POLICY_ROOT, progress=None) -> Path:
+                 force: bool = False, policy_root: Path = shipped.POLICY_ROOT, progress=None) -> Path:
     """Make a generated ``-v5`` dataset and return its path (cached: an existing file is kept).
     ``progress(done, total)``, if given, follows each environment rollout (it changes nothing written)."""
     import gymnasium as gym
@@ -200,7 +140,7 @@ def make_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[i
                             "infos/qpos", "infos/qvel"):
                     arrays.setdefault(key, []).append(f[key][()])
         arrays = {k: np.concatenate(v) for k, v in arrays.items()}
-        meta = policies.shipped(spec.env_id, Path(policy_root))
+        meta = shipped.shipped(spec.env_id, Path(policy_root))
         behaviour = {"behaviour_policy": "SAC medium then SAC expert (stochastic)",
                      "behaviour_policy_step": meta["expert_step"]}
     else:
@@ -213,6 +153,40 @@ def make_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[i
     }
     write_d4rl_file(path, arrays, attrs)
     return path
+
+
+def can_make(spec) -> bool:
+    """Whether qdot can make the generated dataset ``spec`` (a ``registry.resolve`` result) here:
+    random data, or a behaviour policy shipped for its environment."""
+    return bool(spec.generated) and ("-random-" in spec.id or shipped.shipped(spec.env_id) is not None)
+
+
+def ensure_dataset(dataset: str, data_dir=None, progress: bool = False, log=None) -> None:
+    """Make a missing generated dataset that :func:`can_make` (what ``qdot train`` does on first
+    use), with a rich progress bar of environment steps when ``progress``; anything else is left to
+    the loader. An unwritable data folder is a :class:`qdot.errors.ConfigError`."""
+    import sys
+
+    from qdot.errors import ConfigError
+
+    spec = registry.resolve(dataset, data_dir)
+    if spec.path.exists() or not can_make(spec):
+        return
+    (log or (lambda m: print(m, file=sys.stderr)))(f"making {spec.id} (first use) in {spec.path.parent} ...")
+    try:
+        if not progress:
+            make_dataset(spec.id, data_dir)
+            return
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        with Progress(TextColumn("[bold]making {task.description}"), BarColumn(), MofNCompleteColumn(),
+                      TextColumn("env steps"), TimeRemainingColumn()) as bar:
+            task = bar.add_task(spec.id, total=None)
+            make_dataset(spec.id, data_dir,
+                         progress=lambda done, total: bar.update(task, completed=done, total=total))
+    except OSError as err:
+        raise ConfigError(f"--data-dir {registry.data_dir(data_dir)}: cannot write {spec.path}: "
+                          f"{err.strerror or err}") from None
 
 
 def d4rl_arrays_to_episodes(arrays: dict) -> list:
@@ -235,7 +209,7 @@ def d4rl_arrays_to_episodes(arrays: dict) -> list:
 
 
 def make_minari_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[int] = None,
-                        force: bool = False, policy_root: Path = policies.POLICY_ROOT,
+                        force: bool = False, policy_root: Path = shipped.POLICY_ROOT,
                         data_format: str = "hdf5") -> Path:
     """``qdot data make ID --format minari``: the generated dataset ``ID`` (made, or taken from its
     cached D4RL-layout file) written by the ``minari`` package as ``qdot/<env>/<kind>-v0`` (size and
