@@ -7,10 +7,14 @@ shapes, at batch 256, it measures updates per second
 
 * ``all_cores``: one process, XLA's default threading;
 * ``per_core``:  one single-threaded process pinned to each core (taskset), total of all;
+* ``all_cores_eigen``: one process on all cores with XNNPACK's product thunks off (ALL_CORES_EIGEN);
 * ``vmap_K``:    K = 2, 4, 8 seeds vectorised in one process (total updates of all seeds);
 * ``unroll_K``:  K seeds side by side in one compiled program, not batched (``loop.SeedGroup``).
 
-Each figure comes with FLOP per update (XLA's cost analysis of one update) and the fraction of the
+Each figure comes with FLOP per update (XLA's cost analysis of one update; it counts the body of a
+loop once and both branches of a ``lax.cond``: AdvW's count adds the discriminator steps after the
+first (``flops_per_update``), while TD3+BC's count includes the actor step that runs every ``policy_delay``-th
+update, i.e. it overstates TD3+BC's FLOP by about a quarter) and the fraction of the
 fp32 matmul peak measured by this script in the same run (256-wide matmuls chained in one compiled
 call). It then measures how step time grows with batch size, hidden width and dataset size, and
 runs d3rlpy's IQL (PyTorch) in its own virtual environment on the same synthetic data and batch.
@@ -47,6 +51,9 @@ ALGOS = {"iql": ("iql", {}), "qdot-icnn": ("qdot", {"psi": "icnn"}), "qdot-picnn
          "qdot-icnn-reuse-target": ("qdot", {"psi": "icnn", "reuse_transport": True,
                                              "advantage_critic": "target"}),
          "advw": ("advw", {}), "td3bc": ("td3bc", {}), "bc": ("bc", {}),
+         # the twin critic evaluated as two separate MLPs (DoubleCritic(split_heads=True)), as the
+         # reference IQL code lays it out; same parameters, the heads' products independent
+         "iql-split": ("iql", {}), "qdot-icnn-split": ("qdot", {"psi": "icnn"}),
          # bf16 matrix products with fp32 accumulation (qdot.networks.precision), alone and with both
          # Q-DOT speed options
          "iql-bf16": ("iql", {"matmul_dtype": "bfloat16"}),
@@ -62,6 +69,14 @@ EPISODE_STEPS = 1000
 #: Time steps simulated per timing (the episodes' first ones); the figure is scaled to EPISODE_STEPS.
 EVAL_TIMED_STEPS = 200
 SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+#: Algorithm keys whose twin critic is evaluated head by head (see ALGOS).
+SPLIT_HEADS = {"iql-split", "qdot-icnn-split"}
+#: One process on all cores with XLA's XNNPACK/YNN matrix-product thunks off, so that every product
+#: is XLA's own (Eigen) dot. In one multi-threaded process the YNN product thunks of this jax run on
+#: one thread each (a 256^3 product takes as long as single-threaded), while Eigen's dots split
+#: across the cores (half the time on two); single-threaded, YNN's products are ~15% faster.
+#: The ``all_cores_eigen`` rows measure that layout (a subprocess, since XLA reads its flags at start).
+ALL_CORES_EIGEN = "--xla_cpu_experimental_ynn_fusion_type=-individual_dot"
 HERE = Path(__file__).resolve().parent
 
 
@@ -82,6 +97,35 @@ def _config(algo_key: str, hidden: int | None):
     return algo, cfg
 
 
+def _cost_flops(f, *args) -> float:
+    cost = jax.jit(f).lower(*args).compile().cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    return float(cost.get("flops", float("nan")))
+
+
+def flops_per_update(algo, agent, batch) -> float:
+    """XLA's FLOP count of one update. XLA counts the body of a loop once, so AdvW's count adds its
+    ``disc_steps - 1`` further discriminator steps (``advw.discriminator_step``)."""
+    flops = _cost_flops(algo.update, agent, batch)
+    if hasattr(algo, "discriminator_step") and agent.config.disc_steps > 1:
+        s, a = batch["observations"], batch["actions"]
+        mu, log_std = agent.actor.apply_fn(agent.actor.params, s)
+        step = lambda d, m, ls, k: algo.discriminator_step(d, m, ls, s, a, k, agent.config.gp_weight)
+        flops += (agent.config.disc_steps - 1) * _cost_flops(step, agent.disc, mu, log_std, jax.random.PRNGKey(0))
+    return flops
+
+
+def _variant(algo_key: str, cfg, agent):
+    """The agent of ``algo_key``: split-heads keys evaluate the twin critic head by head."""
+    if algo_key not in SPLIT_HEADS:
+        return agent
+    from qdot.networks.critics import DoubleCritic
+
+    critic = DoubleCritic(tuple(cfg.hidden_dims), matmul_dtype=getattr(cfg, "matmul_dtype", "float32"),
+                          split_heads=True)
+    return agent.replace(critic=agent.critic.replace(apply_fn=critic.apply))
+
+
 def measure(algo: str, shape: str, batch: int = 256, n_data: int = 100_000, hidden: int | None = None,
             k: int = 1, layout: str = "vmap", steps_per_call: int = 200, min_seconds: float = 4.0,
             eval_share: bool = False) -> dict:
@@ -90,10 +134,9 @@ def measure(algo: str, shape: str, batch: int = 256, n_data: int = 100_000, hidd
     algo_key = algo
     algo, cfg = _config(algo_key, hidden)
     data = synthetic(n_data, obs, act)
-    made = [algo.create(cfg, obs, act, s, 1_000_000) for s in range(k)]
+    made = [_variant(algo_key, cfg, algo.create(cfg, obs, act, s, 1_000_000)) for s in range(k)]
     one_batch = loop.sample_batch(data, jax.random.PRNGKey(0), batch)
-    cost = jax.jit(algo.update).lower(made[0], one_batch).compile().cost_analysis()
-    cost = cost[0] if isinstance(cost, list) else cost
+    flops = flops_per_update(algo, made[0], one_batch)
     if k == 1:
         agent, key = made[0], jax.random.PRNGKey(0)
         chunk = loop.make_train_chunk(algo.update, steps_per_call, batch)
@@ -113,7 +156,7 @@ def measure(algo: str, shape: str, batch: int = 256, n_data: int = 100_000, hidd
     dt = time.perf_counter() - t0
     out = {"algo": algo_key, "shape": shape, "batch": batch, "n_data": n_data, "hidden": hidden or 256,
            "k": k, "updates_per_s": calls * steps_per_call * k / dt,
-           "flops_per_update": float(cost.get("flops", float("nan"))), "compile_s": compile_s}
+           "flops_per_update": flops, "compile_s": compile_s}
     if eval_share and k == 1:
         out |= eval_cost(algo, agent, shape, out["updates_per_s"])
     return out
@@ -190,6 +233,14 @@ def _worker_cmd(core: int, spec: dict) -> list[str]:
     return ["taskset", "-c", str(core), sys.executable, str(Path(__file__).resolve()), "--worker", json.dumps(spec)]
 
 
+def all_cores_eigen(spec: dict) -> dict:
+    """One process on all cores with the ALL_CORES_EIGEN flag added to XLA's flags."""
+    flags = " ".join(x for x in (os.environ.get("XLA_FLAGS", ""), ALL_CORES_EIGEN) if x)
+    out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--worker", json.dumps(spec)],
+                         stdout=subprocess.PIPE, text=True, env={**os.environ, "XLA_FLAGS": flags}, check=True)
+    return {**json.loads(out.stdout.strip().splitlines()[-1]), "xla_flags": flags}
+
+
 def per_core(spec: dict, cores: int) -> dict:
     """Run one single-threaded pinned process per core at once; total their throughput."""
     env = {**os.environ, "XLA_FLAGS": SINGLE_THREAD}
@@ -241,7 +292,10 @@ def to_markdown(res: dict) -> str:
     lines = [f"# Throughput (commit `{res['commit'][:10]}`, {res['machine']['cpus']} CPUs, "
              f"{res['machine']['backend']}, jax {res['machine']['jax']})", "",
              f"Command: `{res['command']}`. fp32 matmul peak measured in this run: {peak:.1f} GFLOP/s "
-             f"(one process, all cores), {res['matmul_peak_single_thread_gflops']:.1f} GFLOP/s (one thread). "
+             f"(one process, all cores), {res['matmul_peak_single_thread_gflops']:.1f} GFLOP/s (one thread)"
+             + (f", {res['matmul_peak_eigen_gflops']:.1f} GFLOP/s (one process, all cores, XNNPACK products "
+                "off: the `all_cores_eigen` layout; its rows still divide by the first figure)"
+                if "matmul_peak_eigen_gflops" in res else "") + ". "
              f"'% of peak' divides by the peak of the layout: one process on all cores uses the first; "
              f"per-core processes use cores x the single-thread figure.", "",
              *_commit_note(res),
@@ -284,6 +338,8 @@ def main():
     p.add_argument("--ks", default="1,2,4,8")
     p.add_argument("--ks-for", default="iql:hopper,qdot-icnn:hopper",
                    help="algo:shape pairs that get the K-seed rows (all pairs get the other layouts)")
+    p.add_argument("--eigen-for", default="iql,qdot-icnn,iql-split,qdot-icnn-split,advw,td3bc",
+                   help="algos that also get the all_cores_eigen row (one process, XNNPACK products off)")
     p.add_argument("--seconds", type=float, default=4.0, help="timed seconds per figure")
     p.add_argument("--no-scaling", action="store_true")
     p.add_argument("--peer-python", default=str(HERE.parent / ".venv-d3rlpy" / "bin" / "python"))
@@ -332,6 +388,10 @@ def main():
         ["taskset", "-c", "0", sys.executable, "-c",
          "import sys; sys.path.insert(0, %r); from throughput import matmul_peak; print(matmul_peak())" % str(HERE)],
         capture_output=True, text=True, env=env1).stdout.strip().splitlines()[-1]))
+    res["matmul_peak_eigen_gflops"] = once("peak_eigen", lambda: float(subprocess.run(
+        [sys.executable, "-c",
+         "import sys; sys.path.insert(0, %r); from throughput import matmul_peak; print(matmul_peak())" % str(HERE)],
+        capture_output=True, text=True, env={**os.environ, "XLA_FLAGS": ALL_CORES_EIGEN}).stdout.strip().splitlines()[-1]))
     ks = [int(x) for x in a.ks.split(",")]
     for shape in a.shapes.split(","):
         for algo in a.algos.split(","):
@@ -340,6 +400,9 @@ def main():
                  lambda: {**measure(**base, eval_share=True), "layout": "all_cores"}, "rows")
             once(f"row:{algo}:{shape}:per_core",
                  lambda: {**per_core({**base, "eval_share": True}, cores), "layout": f"per_core x{cores}"}, "rows")
+            if algo in a.eigen_for.split(","):
+                once(f"row:{algo}:{shape}:all_cores_eigen",
+                     lambda: {**all_cores_eigen(base), "layout": "all_cores_eigen"}, "rows")
             for k in ks if f"{algo}:{shape}" in a.ks_for.split(",") else ():
                 for layout in ("vmap", "unroll") if k > 1 else ():
                     once(f"row:{algo}:{shape}:{layout}_{k}",

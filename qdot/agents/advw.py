@@ -27,7 +27,7 @@ from flax import struct
 from flax.training.train_state import TrainState
 
 from qdot.agents import common
-from qdot.agents.sac import SquashedGaussianActor, sample_squashed
+from qdot.networks.policy import SquashedGaussianActor, sample_squashed
 from qdot.networks.critics import Critic, DoubleCritic, ValueCritic
 
 
@@ -106,6 +106,26 @@ def gradient_penalty(disc: TrainState, params, s, a_hat, weight: float):
     return weight * jnp.mean(jnp.maximum(jnp.linalg.norm(g, axis=-1) - 1.0, 0.0) ** 2)
 
 
+def discriminator_step(disc: TrainState, mu, log_std, s, a, key, gp_weight: float):
+    """One ascent step of the W_1 dual on a_pi ~ pi(.|s) (from the actor's Gaussian (mu, log_std),
+    held constant) against the data actions a. Returns the new state and (loss, W_1 estimate).
+
+    ``update`` runs ``disc_steps`` of these in a ``lax.scan``. XLA's cost analysis counts the body of a
+    loop once, so the FLOP of an AdvW update are ``cost(update) + (disc_steps - 1) * cost(this)``
+    (``benchmarks/throughput.py`` counts them so)."""
+    k1, k2 = jax.random.split(key)
+    a_pi = jax.lax.stop_gradient(sample_squashed(mu, log_std, k1)[0])
+    u = jax.random.uniform(k2, (a.shape[0], 1))
+    a_hat = u * a_pi + (1.0 - u) * a
+
+    def loss_fn(p):
+        w1 = w1_estimate(disc, p, s, a_pi, a)
+        return -w1 + gradient_penalty(disc, p, s, a_hat, gp_weight), w1
+
+    (loss, w1), g = jax.value_and_grad(loss_fn, has_aux=True)(disc.params)
+    return disc.apply_gradients(grads=g), (loss, w1)
+
+
 def update(agent: AdvWAgent, batch):
     cfg = agent.config
     s, a = batch["observations"], batch["actions"]
@@ -114,21 +134,11 @@ def update(agent: AdvWAgent, batch):
     value, v_info = common.value_update(agent.value, target_q_min, batch, cfg.expectile)
     critic, c_info = common.critic_update(agent.critic, value, batch, cfg.discount)
 
-    def disc_step(disc, key):
-        k1, k2 = jax.random.split(key)
-        mu, log_std = agent.actor.apply_fn(agent.actor.params, s)
-        a_pi = jax.lax.stop_gradient(sample_squashed(mu, log_std, k1)[0])
-        u = jax.random.uniform(k2, (a.shape[0], 1))
-        a_hat = u * a_pi + (1.0 - u) * a
-
-        def loss_fn(p):
-            w1 = w1_estimate(disc, p, s, a_pi, a)
-            return -w1 + gradient_penalty(disc, p, s, a_hat, cfg.gp_weight), w1
-
-        (loss, w1), g = jax.value_and_grad(loss_fn, has_aux=True)(disc.params)
-        return disc.apply_gradients(grads=g), (loss, w1)
-
-    disc, (d_loss, _) = jax.lax.scan(disc_step, agent.disc, jax.random.split(k_disc, cfg.disc_steps))
+    # The actor's parameters do not change during the discriminator steps: its Gaussian at s is
+    # computed once, and each step draws its own noise from it.
+    mu, log_std = agent.actor.apply_fn(agent.actor.params, s)
+    step = lambda disc, key: discriminator_step(disc, mu, log_std, s, a, key, cfg.gp_weight)
+    disc, (d_loss, _) = jax.lax.scan(step, agent.disc, jax.random.split(k_disc, cfg.disc_steps))
     warm = agent.step < cfg.warmup_steps
 
     def actor_loss(p):
