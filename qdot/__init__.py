@@ -13,8 +13,8 @@ from qdot._version import __version__
 
 
 def load_run(workdir):
-    """Load a finished or partial run directory; see :func:`qdot.training.run.load_run`."""
-    from qdot.training.run import load_run as _load_run
+    """Load a finished or partial run directory; see :func:`qdot.training.api.load_run`."""
+    from qdot.training.api import load_run as _load_run
 
     return _load_run(workdir)
 

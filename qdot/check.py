@@ -71,7 +71,7 @@ def potential(run):
 
 def _dataset(run):
     from qdot.data import load_dataset
-    from qdot.training.run import run_config_from_dict
+    from qdot.training.rundir import run_config_from_dict
 
     rc = run_config_from_dict(run.config["run"])
     return load_dataset(run.config["data"]["path"], rc.preprocessing, env_id=run.config["data"]["env_id"],

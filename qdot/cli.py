@@ -117,7 +117,7 @@ class EvalArgs:
 
 
 def cmd_eval(argv: list[str]) -> None:
-    from qdot.training.run import evaluate_run
+    from qdot.training.api import evaluate_run
 
     a = tyro.cli(EvalArgs, args=argv, prog="qdot eval")
     out = evaluate_run(a.workdir, a.episodes)

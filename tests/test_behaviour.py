@@ -39,7 +39,8 @@ def test_ship_policies_and_make_every_kind(tmp_path):
     from qdot.behaviour.make import make_dataset
     from qdot.data import load_dataset
     from qdot.training.config import RunConfig
-    from qdot.training.run import config_from_dict, train_and_evaluate
+    from qdot.training.run import train_and_evaluate
+    from qdot.training.rundir import config_from_dict
 
     run = train_behaviour(BehaviourConfig(total_steps=600, **SMALL), tmp_path / "sac", log=lambda m: None)
     root = tmp_path / "policies"

@@ -12,7 +12,8 @@ import pytest
 from qdot.cli import main
 from qdot.behaviour.make import make_dataset
 from qdot.training import loggers
-from qdot.training.run import read_jsonl, resume_run
+from qdot.training.run import resume_run
+from qdot.training.rundir import read_jsonl
 
 pytest.importorskip("tensorboardX")
 TINY = ["--hidden-dims", "32", "32", "--psi-hidden-dims", "32", "32"]

@@ -17,7 +17,8 @@ import qdot
 from qdot.cli import main
 from qdot.behaviour.make import make_dataset
 from qdot.training.config import RunConfig
-from qdot.training.run import config_from_dict, train_and_evaluate
+from qdot.training.run import train_and_evaluate
+from qdot.training.rundir import config_from_dict
 
 SMALL_NETS = ["--hidden-dims", "64", "64"]
 

@@ -34,7 +34,7 @@ def transport_points(run_dir, max_trajectories: int | None = None):
     """(trajectory returns, mean ||a - T(s, a)|| per trajectory) of a Q-DOT run on its dataset."""
     import qdot
     from qdot.data import Preprocessing, load_dataset
-    from qdot.training.run import run_config_from_dict
+    from qdot.training.rundir import run_config_from_dict
 
     run = qdot.load_run(run_dir)
     rc = run_config_from_dict(run.config["run"])

@@ -1,12 +1,14 @@
-"""Reading run directories: the only input of tables and figures."""
+"""Reading run directories (through :class:`qdot.training.rundir.RunDir`): the only input of tables
+and figures."""
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from qdot.training.rundir import RunDir, find_finished
 
 
 @dataclass
@@ -35,15 +37,11 @@ class RunRecord:
 
 def find_runs(paths) -> list[RunRecord]:
     """Every finished run (a directory with config.json and final.json) under ``paths``."""
-    out = []
-    for p in map(Path, paths):
-        finals = [p / "final.json"] if (p / "final.json").exists() else sorted(p.rglob("final.json"))
-        for f in finals:
-            d = f.parent
-            evals = [json.loads(x) for x in (d / "evaluations.jsonl").read_text().splitlines() if x.strip()] \
-                if (d / "evaluations.jsonl").exists() else []
-            out.append(RunRecord(d, json.loads((d / "config.json").read_text()), json.loads(f.read_text()), evals))
-    return out
+    return [_record(d) for d in find_finished(paths)]
+
+
+def _record(d: RunDir) -> RunRecord:
+    return RunRecord(d.path, d.config(), d.final(), d.evaluations())
 
 
 def mean_stderr(values) -> tuple[float, float]:

@@ -27,13 +27,13 @@ S and before the kill is logged again by the resumed run, with the same values (
 
 from __future__ import annotations
 
-import json
 import os
 import uuid
 from pathlib import Path
 from typing import Optional, Protocol
 
 from qdot.errors import DataError, require
+from qdot.training.rundir import RunDir
 
 BACKENDS = ("jsonl", "tensorboard", "wandb")
 #: The evaluation fields sent to TensorBoard and W&B.
@@ -75,15 +75,11 @@ class JsonlLogger:
     def __init__(self, workdir: Path):
         self.workdir = Path(workdir)
 
-    def _append(self, name: str, record: dict) -> None:
-        with open(self.workdir / name, "a") as f:
-            f.write(json.dumps(record) + "\n")
-
     def log_metrics(self, record: dict) -> None:
-        self._append("metrics.jsonl", record)
+        RunDir(self.workdir).append_metrics(record)
 
     def log_evaluation(self, record: dict) -> None:
-        self._append("evaluations.jsonl", record)
+        RunDir(self.workdir).append_evaluation(record)
 
     def close(self) -> None:
         pass

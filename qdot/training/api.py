@@ -1,0 +1,105 @@
+"""The importable API of a run directory: :func:`load_run` (``qdot.load_run``) gives a :class:`Run`
+with its configs, evaluations and trained agent; :func:`evaluate_run` re-evaluates its checkpoint
+(``qdot eval``)."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from pathlib import Path
+from typing import Optional
+
+import jax
+import numpy as np
+
+from qdot import agents
+from qdot.data import registry
+from qdot.data.loader import action_bounds
+from qdot.errors import DataError
+from qdot.training import checkpoint, evaluation, validate
+from qdot.training.rundir import RunDir
+
+
+@dataclasses.dataclass
+class Run:
+    """A loaded run: its configs, evaluations and trained agent."""
+
+    workdir: Path
+    config: dict
+    agent: object
+    step: int
+
+    @property
+    def algo(self):
+        return agents.get(self.config["algo"])
+
+    @functools.cached_property
+    def _act(self):
+        return jax.jit(self.algo.act)
+
+    @functools.cached_property
+    def _transport(self):
+        return jax.jit(self.algo.transport_actions)
+
+    @property
+    def evaluations(self) -> list[dict]:
+        return RunDir(self.workdir).evaluations()
+
+    @property
+    def final(self) -> Optional[dict]:
+        return RunDir(self.workdir).final()
+
+    def act(self, observations) -> np.ndarray:
+        """Deterministic actions for a batch (or one) of observations."""
+        obs = np.asarray(observations, dtype=np.float32)
+        out = np.asarray(self._act(self.agent, np.atleast_2d(obs)))
+        return out[0] if obs.ndim == 1 else out
+
+    def transport(self, observations, actions) -> np.ndarray:
+        """T(s, a) = grad_a psi(s, a) of a Q-DOT run."""
+        if not hasattr(self.algo, "transport_actions"):
+            raise ValueError(f"{self.workdir}: a {self.config['algo']} run has no transport map")
+        obs = np.atleast_2d(np.asarray(observations, dtype=np.float32))
+        act = np.atleast_2d(np.asarray(actions, dtype=np.float32))
+        out = np.asarray(self._transport(self.agent, obs, act))
+        return out[0] if np.ndim(actions) == 1 else out
+
+
+def load_run(workdir) -> Run:
+    workdir = Path(workdir)
+    rundir = RunDir(workdir)
+    if not rundir.has_config():
+        raise DataError(f"{rundir.config_path}: file not found (expected a run directory made by `qdot train`)")
+    if not checkpoint.exists(workdir):
+        raise DataError(f"{workdir / checkpoint.CHECKPOINT_NAME}: file not found (the run has no checkpoint yet)")
+    cfg, run, agent_config = rundir.configs()
+    validate.validate_agent(agent_config)
+    algo = agents.get(cfg["algo"])
+    template = {"agent": algo.create(agent_config, cfg["data"]["obs_dim"], cfg["data"]["act_dim"],
+                                     run.seed, run.steps),
+                "key": jax.random.PRNGKey(0), "step": np.int64(0)}
+    state = checkpoint.load(workdir, template)
+    return Run(workdir, cfg, state["agent"], int(state["step"]))
+
+
+def evaluate_run(workdir, episodes: Optional[int] = None) -> dict:
+    """Re-evaluate a run's checkpoint (``qdot eval``); returns returns and normalised scores."""
+    if episodes is not None:
+        validate.check_int("episodes", episodes, 1, validate.MAX_EVAL_EPISODES)
+    r = load_run(workdir)
+    data = r.config["data"]
+    episodes = r.config["run"]["eval_episodes"] if episodes is None else episodes
+    validate.check_int("eval_episodes", episodes, 1, validate.MAX_EVAL_EPISODES)
+    if not isinstance(data.get("env_id"), str):
+        raise DataError(f"{RunDir(r.workdir).config_path}: key 'data.env_id' is {data.get('env_id')!r} "
+                        f"(expected the Gymnasium environment the run is evaluated on)")
+    action_bounds(data["env_id"])  # a clear error if the environment cannot be created
+    spec_steps = registry.resolve(r.config["dataset"], r.config["run"].get("data_dir")).max_episode_steps \
+        if r.config["dataset"] in registry.known_ids() else None
+    returns = evaluation.evaluate(r.act, data["env_id"], episodes, r.config["run"]["seed"], spec_steps)
+    out = {"step": r.step, "episodes": episodes, "return": float(returns.mean()), "returns": returns.tolist()}
+    if data["ref_min"] is not None and data["ref_max"] is not None:
+        norm = 100.0 * (returns - data["ref_min"]) / (data["ref_max"] - data["ref_min"])
+        out["normalized_score"] = float(norm.mean())
+        out["normalized_score_stderr"] = float(norm.std(ddof=1) / np.sqrt(len(norm))) if len(norm) > 1 else 0.0
+    return out
