@@ -90,7 +90,7 @@ def synthetic(n: int, obs: int, act: int, seed: int = 0) -> dict:
 def _config(algo_key: str, hidden: int | None):
     name, extra = ALGOS[algo_key]
     algo = agents.get(name)
-    cfg = dataclasses.replace(algo.Config(), **extra)
+    cfg = dataclasses.replace(algo.config_cls(), **extra)
     if hidden:
         widths = {f.name: (hidden, hidden) for f in dataclasses.fields(cfg) if f.name.endswith("hidden_dims")}
         cfg = dataclasses.replace(cfg, **widths)
@@ -106,11 +106,13 @@ def _cost_flops(f, *args) -> float:
 def flops_per_update(algo, agent, batch) -> float:
     """XLA's FLOP count of one update. XLA counts the body of a loop once, so AdvW's count adds its
     ``disc_steps - 1`` further discriminator steps (``advw.discriminator_step``)."""
+    from qdot.agents import advw
+
     flops = _cost_flops(algo.update, agent, batch)
-    if hasattr(algo, "discriminator_step") and agent.config.disc_steps > 1:
+    if algo.name == "advw" and agent.config.disc_steps > 1:
         s, a = batch["observations"], batch["actions"]
         mu, log_std = agent.actor.apply_fn(agent.actor.params, s)
-        step = lambda d, m, ls, k: algo.discriminator_step(d, m, ls, s, a, k, agent.config.gp_weight)
+        step = lambda d, m, ls, k: advw.discriminator_step(d, m, ls, s, a, k, agent.config.gp_weight)
         flops += (agent.config.disc_steps - 1) * _cost_flops(step, agent.disc, mu, log_std, jax.random.PRNGKey(0))
     return flops
 
@@ -182,8 +184,8 @@ def eval_cost(algo, agent, shape: str, updates_per_s: float) -> dict:
     ``eval_share_of_total`` evaluation / (training + evaluation), as the grid's summariser reports it."""
     import tempfile
 
-    from qdot.agents import sac
-    from qdot.data import policies
+    from qdot.behaviour import sac
+    from qdot.behaviour import shipped as policies
     from qdot.training import checkpoint, evaluation
 
     env_id = EVAL_ENVS[shape]

@@ -63,7 +63,7 @@ class CheckConfig:
 def potential(run):
     """psi(s, a) of a loaded Q-DOT run as a function of batches (s, a) -> (batch,)."""
     agent = run.agent
-    if not hasattr(agent, "psi"):
+    if run.algo.transport is None:
         raise DataError(f"{run.workdir}: a {run.config['algo']} run has no potential psi (qdot check needs a "
                         f"Q-DOT run)")
     return lambda s, a: agent.psi.apply_fn(agent.psi.params, s, a)

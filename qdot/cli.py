@@ -71,8 +71,8 @@ def cmd_train(argv: list[str]) -> None:
             _print_final(final)
         return
     algo = peek["algo"] or "qdot"
-    if algo not in agents.ALGOS:
-        raise ConfigError(f"--algo {algo}: unknown algorithm (expected one of {', '.join(agents.ALGOS)})")
+    if algo not in agents.ALGORITHMS:
+        raise ConfigError(f"--algo {algo}: unknown algorithm (expected one of {', '.join(agents.ALGORITHMS)})")
     dataset = peek["dataset"] or DEFAULT_DATASET
     wants_help = any(a in ("-h", "--help") for a in argv)
     domain = "locomotion" if wants_help and not peek["dataset"] else _guess_domain(dataset, peek["data_dir"],

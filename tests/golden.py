@@ -67,9 +67,9 @@ def agent_hashes() -> dict:
     out = {}
     for name, (algo_name, extra) in VARIANTS.items():
         algo = agents.get(algo_name)
-        cfg = dataclasses.replace(algo.Config(), **extra)
+        cfg = dataclasses.replace(algo.config_cls(), **extra)
         agent = algo.create(cfg, OBS, ACT, 0, UPDATES)
-        if hasattr(algo, "fit_data"):
+        if algo.fit_data is not None:
             agent = algo.fit_data(agent, t)
         agent, _, _ = loop.make_train_chunk(algo.update, UPDATES, BATCH)(agent, data, jax.random.PRNGKey(1))
         out[name] = _digest(jax.tree_util.tree_leaves(agent))

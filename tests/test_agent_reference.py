@@ -35,7 +35,7 @@ def _batch(seed=0):
 
 def _make(name, **extra):
     algo = agents.get(name)
-    cfg = dataclasses.replace(algo.Config(), hidden_dims=(32, 32), **extra)
+    cfg = dataclasses.replace(algo.config_cls(), hidden_dims=(32, 32), **extra)
     return algo, algo.create(cfg, OBS, ACT, 0, 1000)
 
 
@@ -214,7 +214,7 @@ DECREASING = {"iql": ("value_loss", "critic_loss"),
 def test_losses_decrease_on_a_fixed_batch(name):
     extra = dict(disc_hidden_dims=(32, 32), warmup_steps=0) if name == "advw" else {}
     algo, agent = _make(name, **extra)
-    if hasattr(algo, "fit_data"):
+    if algo.fit_data is not None:
         from qdot.data.transitions import Transitions
 
         b = _batch(3)

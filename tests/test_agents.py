@@ -31,7 +31,7 @@ VARIANTS = {
 def make(variant, seed=0, total_steps=100, obs_dim=OBS, act_dim=ACT):
     name, extra = VARIANTS[variant]
     algo = agents.get(name)
-    cfg = dataclasses.replace(algo.Config(), **SMALL, **extra)
+    cfg = dataclasses.replace(algo.config_cls(), **SMALL, **extra)
     return algo, algo.create(cfg, obs_dim, act_dim, seed, total_steps)
 
 
@@ -127,7 +127,7 @@ def test_qdot_alpha_controls_the_transport():
     algo = agents.get("qdot")
     dist = {}
     for alpha in (1e4, 0.1):
-        cfg = dataclasses.replace(algo.Config(), **SMALL, psi_hidden_dims=(64, 64), alpha=alpha)
+        cfg = dataclasses.replace(algo.config_cls(), **SMALL, psi_hidden_dims=(64, 64), alpha=alpha)
         agent = algo.create(cfg, OBS, ACT, 0, 100)
         chunk = loop.make_train_chunk(algo.update, 50, B)
         agent, _, m = chunk(agent, batch(5), jax.random.PRNGKey(0))

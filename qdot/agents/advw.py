@@ -55,7 +55,6 @@ class AdvWConfig(common.ValueLearningConfig):
 
 PRESETS = {"locomotion": dict(expectile=0.7, alpha=3.0), "antmaze": dict(expectile=0.9, alpha=1.0),
            "kitchen": dict(expectile=0.7, alpha=30.0)}
-Config = AdvWConfig
 
 
 class AdvWAgent(struct.PyTreeNode):

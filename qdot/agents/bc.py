@@ -32,7 +32,6 @@ class BCConfig:
 
 
 PRESETS = {"locomotion": {}, "antmaze": {}, "kitchen": dict(dropout_rate=0.1)}
-Config = BCConfig
 
 
 class BCAgent(struct.PyTreeNode):

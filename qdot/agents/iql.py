@@ -37,7 +37,6 @@ PRESETS = {
     "antmaze": dict(expectile=0.9, beta=10.0),
     "kitchen": dict(expectile=0.7, beta=0.5, dropout_rate=0.1),
 }
-Config = IQLConfig
 
 
 class IQLAgent(struct.PyTreeNode):

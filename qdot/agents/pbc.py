@@ -2,7 +2,8 @@
 
 Trajectories are split as IQL does (``Transitions.dones_float``) and ranked by their return in the
 raw (untransformed) rewards; whole trajectories are kept, best first, until at least
-``top_fraction`` of the trajectories are kept.
+``top_fraction`` of the trajectories are kept. The agent, its presets and its update are BC's
+(:mod:`qdot.agents.bc`); the registry pairs them with :func:`select_transitions`.
 """
 
 from __future__ import annotations
@@ -21,11 +22,6 @@ class PBCConfig(bc.BCConfig):
 
     top_fraction: float = 0.1
     """Fraction of trajectories (by return, best first) that are cloned."""
-
-
-PRESETS = bc.PRESETS
-Config = PBCConfig
-create, update, act = bc.create, bc.update, bc.act
 
 
 def select_transitions(t: Transitions, raw_rewards: np.ndarray, config: PBCConfig) -> Transitions:

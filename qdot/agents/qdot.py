@@ -71,7 +71,6 @@ PRESETS = {
     "antmaze": dict(expectile=0.9, alpha=20.0, beta=20.0),
     "kitchen": dict(expectile=0.7, alpha=400.0, beta=0.5, dropout_rate=0.1),
 }
-Config = QDOTConfig
 
 
 class QDOTAgent(struct.PyTreeNode):
@@ -158,9 +157,6 @@ def update(agent: QDOTAgent, batch) -> tuple[QDOTAgent, dict]:
     agent = agent.replace(actor=actor, critic=critic, target_critic_params=target, value=value,
                           psi=psi, rng=rng)
     return agent, {**v_info, **c_info, **p_info, **a_info}
-
-
-act = iql.act
 
 
 def transport_actions(agent: QDOTAgent, observations, actions):

@@ -57,7 +57,6 @@ class TD3BCConfig:
 
 
 PRESETS = {"locomotion": {}, "antmaze": {}, "kitchen": {}}
-Config = TD3BCConfig
 
 
 class DeterministicActor(nn.Module):

@@ -39,7 +39,7 @@ class Run:
 
     @functools.cached_property
     def _transport(self):
-        return jax.jit(self.algo.transport_actions)
+        return jax.jit(self.algo.transport)
 
     @property
     def evaluations(self) -> list[dict]:
@@ -57,7 +57,7 @@ class Run:
 
     def transport(self, observations, actions) -> np.ndarray:
         """T(s, a) = grad_a psi(s, a) of a Q-DOT run."""
-        if not hasattr(self.algo, "transport_actions"):
+        if self.algo.transport is None:
             raise ValueError(f"{self.workdir}: a {self.config['algo']} run has no transport map")
         obs = np.atleast_2d(np.asarray(observations, dtype=np.float32))
         act = np.atleast_2d(np.asarray(actions, dtype=np.float32))

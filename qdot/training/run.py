@@ -31,14 +31,13 @@ SAMPLING_KEY_SALT = 1
 
 
 def preset_config(algo_name: str, domain: str, **overrides):
-    algo = agents.get(algo_name)
-    return dataclasses.replace(algo.Config(), **{**algo.PRESETS.get(domain, {}), **overrides})
+    return agents.get(algo_name).preset(domain, **overrides)
 
 
 def resolve_agent_config(algo_name: str, config, total_steps: int):
     """Settings that depend on the run's length (AdvW's warm-up), fixed before config.json is written."""
     algo = agents.get(algo_name)
-    return algo.resolve_config(config, total_steps) if hasattr(algo, "resolve_config") else config
+    return algo.resolve_config(config, total_steps) if algo.resolve_config is not None else config
 
 
 def dataset_normalized_return(dataset: Dataset) -> Optional[float]:
@@ -57,7 +56,7 @@ def open_dataset(run: RunConfig) -> Dataset:
 
 def training_transitions(algo, agent_config, dataset: Dataset):
     """The transitions an algorithm trains on (10%BC keeps its best trajectories only)."""
-    if hasattr(algo, "select_transitions"):
+    if algo.select_transitions is not None:
         return algo.select_transitions(dataset.transitions, dataset.raw_rewards, agent_config)
     return dataset.transitions
 
@@ -65,7 +64,7 @@ def training_transitions(algo, agent_config, dataset: Dataset):
 def _make_run_state(run: RunConfig, agent_config, dataset: Dataset, transitions):
     algo = agents.get(run.algo)
     agent = algo.create(agent_config, transitions.obs_dim, transitions.act_dim, run.seed, run.steps)
-    if hasattr(algo, "fit_data"):
+    if algo.fit_data is not None:
         agent = algo.fit_data(agent, transitions)
     key = jax.random.fold_in(jax.random.PRNGKey(run.seed), SAMPLING_KEY_SALT)
     return {"agent": agent, "key": key, "step": np.int64(0)}

@@ -62,7 +62,7 @@ def config_from_dict(algo_name: str, d: dict):
     """The algorithm config of config.json's ``agent`` entry (lists back to tuples)."""
     from qdot import agents
 
-    return agents.get(algo_name).Config(**_tuples(d))
+    return agents.get(algo_name).config_cls(**_tuples(d))
 
 
 def run_config_from_dict(d: dict) -> RunConfig:

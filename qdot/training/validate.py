@@ -89,8 +89,8 @@ def validate_run(run, seeds: list[int]) -> None:
     """The run options that do not depend on the dataset."""
     from qdot import agents
 
-    if run.algo not in agents.ALGOS:
-        raise ConfigError(f"--algo {run.algo}: unknown algorithm (expected one of {', '.join(agents.ALGOS)})")
+    if run.algo not in agents.ALGORITHMS:
+        raise ConfigError(f"--algo {run.algo}: unknown algorithm (expected one of {', '.join(agents.ALGORITHMS)})")
     if run.seed_layout not in ("unroll", "vmap"):
         raise ConfigError(f"--seed-layout {run.seed_layout}: expected unroll or vmap")
     if len(seeds) == 1 and run.seeds is None:
