@@ -1,4 +1,6 @@
-"""AdvW: the paper's adversarial Wasserstein baseline (BRAC-style W_1 policy regularisation, SPEC §4).
+"""AdvW: the paper's adversarial Wasserstein baseline (BRAC-style W_1 policy regularisation:
+the Wasserstein-1 distance between the policy and the data, estimated by a critic c through the
+Kantorovich-Rubinstein dual).
 
 Value learning is IQL's (V by expectile regression on the target twin-Q minimum, Q by TD on V).
 The policy is a reparameterised tanh-squashed Gaussian (as in BRAC). Per step:

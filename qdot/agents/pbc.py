@@ -1,4 +1,5 @@
-"""10%BC: behaviour cloning on the trajectories whose return is in the top 10% (SPEC §5).
+"""10%BC: behaviour cloning on the trajectories whose return is in the top 10% (the paper's
+10%BC baseline, after Chen et al. 2021, Decision Transformer).
 
 Trajectories are split as IQL does (``Transitions.dones_float``) and ranked by their return in the
 raw (untransformed) rewards; whole trajectories are kept, best first, until at least

@@ -11,8 +11,9 @@ Per step, on one minibatch (s, a, r, s', mask), in Algorithm 1's order:
 5. Polyak update of Q_hat.
 
 Choices where the paper is silent or departs from IQL, each a named option of :class:`QDOTConfig`:
-``advantage_critic`` (paper: online Q_theta in eq. pi; IQL: target), ``clip_transport`` (open
-question of SPEC §3: clip T to the action box before the policy uses it; default off),
+``advantage_critic`` (paper: online Q_theta in eq. pi; IQL: target), ``clip_transport`` (the paper
+does not say whether T(s, a) may leave the action box: clip T to the box before the policy uses it;
+default off),
 ``reuse_transport`` (speed: one T per step instead of two; default off, the paper's order).
 """
 

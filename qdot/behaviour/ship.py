@@ -39,7 +39,7 @@ SHIP_REFERENCE_SEED_OFFSET = 20_000
 #: Snapshots (closest to the target on their 10-episode evaluation) re-measured to choose medium.
 MEDIUM_CANDIDATES = 8
 #: How the medium snapshot is matched to a third of the expert's deterministic return:
-#: "deterministic" (the issue's rule: the snapshot's own deterministic return) or "stochastic"
+#: "deterministic" (the default: the snapshot's own deterministic return) or "stochastic"
 #: (the return of the stochastic policy that actually generates the dataset).
 MEDIUM_CRITERIA = ("deterministic", "stochastic")
 

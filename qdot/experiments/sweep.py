@@ -6,10 +6,15 @@ an unfinished one (``checkpoint.msgpack``) is resumed with ``--resume``, so a sw
 stopped and restarted at any time.
 
 Layouts: ``per_core`` runs one single-threaded XLA process per core (each pinned with taskset);
-``all_cores`` runs one process at a time with XLA's own threading. ``auto`` picks the one that
-``benchmarks/results/throughput.json`` measured faster on a machine with this many CPUs, and
-``per_core`` when there is no such measurement (on 2 cores: 382 vs 300 updates/s for the official
-IQL, the issue's reference figures). ``--ray-address`` sends the same commands to a Ray cluster
+``all_cores`` runs one process at a time with XLA's own threading. ``auto`` picks the one measured
+faster (Q-DOT with an ICNN, hopper shapes) on a machine with this many CPUs, from
+``layout_benchmark.json``, shipped inside this package, and ``per_core`` when there is no such
+measurement. That file holds the relevant rows of the throughput benchmark, copied by
+
+    python -m qdot.experiments.sweep --write-layout benchmarks/results/throughput.json
+
+(on the 2-core machine: per_core 180 vs all_cores 114 updates/s for Q-DOT, 355 vs 263 for IQL).
+``--ray-address`` sends the same commands to a Ray cluster
 (one CPU per task).
 """
 
@@ -27,7 +32,8 @@ from typing import Optional
 
 from qdot.xla import SINGLE_THREAD_XLA
 
-BENCHMARK = Path(__file__).resolve().parents[2] / "benchmarks" / "results" / "throughput.json"
+#: The layout measurement shipped with the package (see the module docstring).
+LAYOUT_MEASUREMENT = Path(__file__).resolve().parent / "layout_benchmark.json"
 
 
 @dataclasses.dataclass
@@ -47,7 +53,7 @@ class SweepConfig:
     steps: int = 1_000_000
     """Gradient steps of every run."""
     layout: str = "auto"
-    """per_core, all_cores or auto (the faster in the committed benchmark)."""
+    """per_core, all_cores or auto (the faster in the shipped layout measurement)."""
     workers: Optional[int] = None
     """Parallel runs (default: cores for per_core, 1 for all_cores; Ray: cluster CPUs)."""
     cores: Optional[str] = None
@@ -97,7 +103,7 @@ def jobs(cfg: SweepConfig) -> list[Job]:
     return out
 
 
-def pick_layout(requested: str, cpus: int, benchmark: Path = BENCHMARK) -> str:
+def pick_layout(requested: str, cpus: int, benchmark: Path = LAYOUT_MEASUREMENT) -> str:
     if requested != "auto":
         return requested
     try:
@@ -179,3 +185,31 @@ def run_sweep(cfg: SweepConfig, log=print) -> dict:
         return {"jobs": len(all_jobs), "ran": 0, "failed": 0}
     codes = _run_ray(todo, cfg.ray_address, log) if cfg.ray_address else _run_local(todo, layout, cfg.workers, log, cfg.cores)
     return {"jobs": len(all_jobs), "ran": len(todo), "failed": sum(c != 0 for c in codes), "layout": layout}
+
+
+def write_layout_measurement(benchmark, out: Path = LAYOUT_MEASUREMENT) -> Path:
+    """Copy the machine and the Q-DOT (ICNN) / IQL hopper rows of a throughput benchmark's JSON into
+    ``out`` (what ``--layout auto`` reads)."""
+    res = json.loads(Path(benchmark).read_text())
+    rows = [{k: r[k] for k in ("algo", "shape", "layout", "updates_per_s")} for r in res["rows"]
+            if r["algo"] in ("qdot-icnn", "iql") and r["shape"] == "hopper"
+            and (r["layout"].startswith("per_core") or r["layout"] == "all_cores")]
+    keep = {"machine": {"cpus": res["machine"]["cpus"]}, "commit": res.get("commit"), "rows": rows}
+    Path(out).write_text(json.dumps(keep, indent=2) + "\n")
+    return Path(out)
+
+
+def main(argv=None) -> None:
+    """``python -m qdot.experiments.sweep --write-layout BENCHMARK_JSON``; sweeps themselves run
+    through ``qdot sweep``."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m qdot.experiments.sweep", description=main.__doc__)
+    ap.add_argument("--write-layout", required=True, metavar="BENCHMARK_JSON",
+                    help="the throughput benchmark's results JSON")
+    a = ap.parse_args(argv)
+    print(write_layout_measurement(a.write_layout))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,6 +1,6 @@
 """Matrix-multiply precision of the networks: fp32 (default) or bf16 products with fp32 accumulation.
 
-``matmul_dtype="bfloat16"`` is a speed option (issue 5), not the paper's setting: parameters,
+``matmul_dtype="bfloat16"`` is a speed option, not the paper's setting: parameters,
 activations, optimiser state and every non-matmul operation stay fp32; only the operands of the
 hidden-layer matrix products are rounded to bfloat16, and the products are accumulated in fp32
 (``preferred_element_type=float32``). On CPUs with AVX512-BF16 / AMX-BF16 XLA runs such products

@@ -11,7 +11,8 @@ from qdot.errors import ConfigError
 #: The dataset the README's main job trains on: qdot's own hopper-medium data (Hopper-v5, 1M steps of
 #: the shipped SAC medium policy), made on first use; a run on it shows learning within 20k steps.
 DEFAULT_DATASET = "hopper-medium-v5"
-#: SPEC §2: evaluation protocol per domain (interval in steps, episodes).
+#: Evaluation protocol per domain (interval in steps, episodes): locomotion and kitchen every
+#: 5000 steps over 10 episodes, AntMaze (noisier: a 0/1 score) every 100,000 steps over 100.
 EVAL_PROTOCOL = {"locomotion": (5000, 10), "kitchen": (5000, 10), "antmaze": (100_000, 100)}
 
 
