@@ -1,12 +1,16 @@
 """qdot: offline RL with Wasserstein regularisation through optimal-transport maps (Q-DOT).
 
-Layout (data -> networks -> agents -> training and evaluation -> experiments):
+Layout (errors, envs -> data -> networks -> agents -> behaviour | training -> experiments -> command;
+docs/ARCHITECTURE.md says what each layer may import):
 
-* :mod:`qdot.data`      readers (D4RL HDF5, Minari), preprocessing, dataset registry, generation.
-* :mod:`qdot.networks`  MLPs, critics, Gaussian policy, convex potentials (ICNN, PICNN).
-* :mod:`qdot.agents`    one file per algorithm (IQL, Q-DOT), each a pytree with a pure ``update``.
-* :mod:`qdot.training`  the compiled training loop, evaluation in MuJoCo, run directories.
-* :mod:`qdot.cli`       the ``qdot`` command.
+* :mod:`qdot.envs`        environments with flat observations, and every rollout (``envs.rollout``).
+* :mod:`qdot.data`        readers (D4RL HDF5, Minari), preprocessing, the dataset registry.
+* :mod:`qdot.networks`    MLPs, critics, policies, convex potentials (ICNN, PICNN).
+* :mod:`qdot.agents`      one module per offline algorithm and the algorithm registry.
+* :mod:`qdot.behaviour`   SAC behaviour policies, shipping them, making the generated datasets.
+* :mod:`qdot.training`    the compiled training loop, evaluation, run directories, the run API.
+* :mod:`qdot.experiments` sweeps, tables, statistics, figures.
+* :mod:`qdot.cli`         the ``qdot`` command.
 """
 
 from qdot._version import __version__
