@@ -298,8 +298,8 @@ def to_markdown(res: dict) -> str:
              + (f", {res['matmul_peak_eigen_gflops']:.1f} GFLOP/s (one process, all cores, XNNPACK products "
                 "off: the `all_cores_eigen` layout; its rows still divide by the first figure)"
                 if "matmul_peak_eigen_gflops" in res else "") + ". "
-             f"'% of peak' divides by the peak of the layout: one process on all cores uses the first; "
-             f"per-core processes use cores x the single-thread figure.", "",
+             "'% of peak' divides by the peak of the layout: one process on all cores uses the first; "
+             "per-core processes use cores x the single-thread figure.", "",
              *_commit_note(res),
              f"'eval share': the time of one evaluation at the default protocol ({EVAL_EPISODES} episodes "
              f"of {EPISODE_STEPS} steps in lockstep, plus the checkpoint) over the training time of one "

@@ -88,3 +88,12 @@ def write_minari(root: Path, episodes=(30, 25, 40), obs_dim=HOPPER_OBS, act_dim=
 def data_dir(tmp_path, monkeypatch):
     monkeypatch.setenv("QDOT_DATA_DIR", str(tmp_path / "qdot-data"))
     return tmp_path / "qdot-data"
+
+
+def pytest_collection_modifyitems(config, items):
+    """Every test carries a speed marker (a module's ``pytestmark`` default, or its own). The quick
+    set is ``python -m pytest -m "not slow"``: a test marked slow is left out even in a fast module."""
+    unmarked = [item.nodeid for item in items
+                if item.get_closest_marker("fast") is None and item.get_closest_marker("slow") is None]
+    if unmarked and not config.getoption("collectonly"):
+        raise pytest.UsageError(f"tests without a fast/slow marker: {unmarked[:10]}")

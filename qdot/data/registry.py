@@ -140,7 +140,7 @@ def resolve(id_or_path: str, data_dir_override: Optional[str | Path] = None) -> 
     root = data_dir(data_dir_override)
     m = _LOCO_RE.match(id_or_path)
     if m:
-        env, kind, version = m.group(1), m.group(2), int(m.group(3))
+        env, version = m.group(1), int(m.group(3))
         if version == 2:
             lo, hi = D4RL_REF[env]
             return DatasetSpec(id_or_path, "d4rl", root / "d4rl" / f"{id_or_path}.hdf5",

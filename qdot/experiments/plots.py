@@ -33,7 +33,7 @@ def _plt():
 def transport_points(run_dir, max_trajectories: int | None = None):
     """(trajectory returns, mean ||a - T(s, a)|| per trajectory) of a Q-DOT run on its dataset."""
     import qdot
-    from qdot.data import Preprocessing, load_dataset
+    from qdot.data import load_dataset
     from qdot.training.rundir import run_config_from_dict
 
     run = qdot.load_run(run_dir)

@@ -13,6 +13,9 @@ import ot
 import pytest
 import scipy.linalg
 
+#: property tests are quick; the Gaussian fits below are marked slow
+pytestmark = pytest.mark.fast
+
 from qdot.networks.potentials import identity_init, make_potential, transport
 
 OBS_DIM, ACT_DIM = 5, 3

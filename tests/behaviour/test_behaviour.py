@@ -8,6 +8,8 @@ import pytest
 
 from qdot.behaviour.train import BehaviourConfig, replay_actions, train_behaviour
 
+pytestmark = pytest.mark.slow
+
 SMALL = dict(env_id="Hopper-v5", learning_starts=200, update_every=50, batch_size=32,
              snapshot_every=200, state_every=200, eval_episodes=1)
 

@@ -10,6 +10,8 @@ from qdot.experiments import plots, table
 from qdot.experiments.runs import find_runs, mean_stderr
 from qdot.experiments.sweep import SweepConfig, jobs, pick_layout, run_sweep
 
+pytestmark = pytest.mark.slow
+
 TRAIN = ("--eval-interval", "100", "--eval-episodes", "1", "--steps-per-call", "50", "--hidden-dims", "32", "32")
 
 

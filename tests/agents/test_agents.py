@@ -12,6 +12,8 @@ from flax.training.train_state import TrainState
 from qdot import agents
 from qdot.training import checkpoint, loop
 
+pytestmark = pytest.mark.fast
+
 OBS, ACT, B = 11, 3, 64
 SMALL = dict(hidden_dims=(64, 64))
 VARIANTS = {

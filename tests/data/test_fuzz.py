@@ -1,7 +1,6 @@
 """Property-based fuzzing of the D4RL reader: any file either loads into valid transitions or is
 refused with qdot's own error class, never any other exception."""
 
-import io
 import warnings
 
 import h5py

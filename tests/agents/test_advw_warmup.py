@@ -1,7 +1,6 @@
 """AdvW's warm-up scales with the run (BRAC: 20k of 1M steps = 2%) and takes effect: during it the
 policy loss is alpha * W_1 only; after it, -Q is added."""
 
-import dataclasses
 import json
 
 import jax

@@ -19,7 +19,6 @@ import optax
 import pytest
 
 from qdot import agents
-from qdot.networks.potentials import transport
 
 OBS, ACT, B = 7, 3, 128
 

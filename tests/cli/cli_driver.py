@@ -1,6 +1,6 @@
 """Run many ``qdot`` command lines in one process (so the test suite pays jax's import once).
 
-    python tests/cli_driver.py CASES.json RESULTS.json
+    python tests/cli/cli_driver.py CASES.json RESULTS.json
 
 CASES.json maps a case name to {"argv": [...], "block": [module, ...]}. Every case runs the
 installed ``qdot`` console script (the file next to the interpreter) with ``runpy``, as its own

@@ -12,6 +12,8 @@ from qdot.cli import main
 from qdot.data import DataError, Preprocessing, load_dataset, registry
 from qdot.data.transitions import ACTION_CLIP_EPS
 
+pytestmark = pytest.mark.fast
+
 
 def test_d4rl_qlearning_semantics(tmp_path):
     path = tmp_path / "x.hdf5"

@@ -9,6 +9,8 @@ import pytest
 from qdot.networks.potentials import ICNNPotential, identity_init, transport
 from qdot.networks.precision import MIN_BF16_WIDTH, TRANSPOSE_BLOCK, bf16_matmul, matmul, transposed_copy
 
+pytestmark = pytest.mark.fast
+
 
 def _round(x):
     return np.asarray(jnp.asarray(x).astype(jnp.bfloat16).astype(jnp.float32), np.float64)

@@ -3,7 +3,6 @@ the Python API, and a killed run resumed to exactly the uninterrupted result."""
 
 import hashlib
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -19,6 +18,8 @@ from qdot.behaviour.make import make_dataset
 from qdot.training.config import RunConfig
 from qdot.training.run import train_and_evaluate
 from qdot.training.rundir import config_from_dict
+
+pytestmark = pytest.mark.slow
 
 SMALL_NETS = ["--hidden-dims", "64", "64"]
 

@@ -7,6 +7,8 @@ import pytest
 from qdot.agents import losses
 from qdot.networks.policy import gaussian_log_prob
 
+pytestmark = pytest.mark.fast
+
 
 def test_expectile_loss_hand_values():
     # u = [-1, 2, 0.5], tau = 0.7: weights [0.3, 0.7, 0.7] -> [0.3*1, 0.7*4, 0.7*0.25] = [0.3, 2.8, 0.175]
