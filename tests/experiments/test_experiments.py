@@ -1,13 +1,14 @@
 """Sweeps (local pool and a real local Ray instance), the results table and the figures."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from qdot.behaviour.make import make_dataset
 from qdot.experiments import plots, table
-from qdot.experiments.runs import find_runs, mean_stderr
+from qdot.experiments.runs import find_runs
 from qdot.experiments.sweep import SweepConfig, jobs, pick_layout, run_sweep
 
 pytestmark = pytest.mark.slow
@@ -73,31 +74,94 @@ def test_layout_choice_follows_the_benchmark(tmp_path):
     assert pick_layout("all_cores", 2, bench) == "all_cores"
 
 
+def _by_hand(values):
+    """Mean and standard error over seeds, with numpy only (not qdot's mean_stderr)."""
+    v = np.asarray(values, dtype=np.float64)
+    return v.mean(), (v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0)
+
+
+def _final_scores(root_dirs):
+    """{(dataset, algo): [final scores]} read straight from the final.json files."""
+    out = {}
+    for root in root_dirs:
+        for f in sorted(Path(root).rglob("final.json")):
+            fin = json.loads(f.read_text())
+            cfg = json.loads((f.parent / "config.json").read_text())
+            out.setdefault((cfg["data"]["id"], cfg["algo"]), []).append(fin["normalized_score"])
+    return out
+
+
 def test_table_from_run_directories(sweeps, tmp_path):
     root, _, _ = sweeps
     md, tex = table.write_table([root / "a", root / "b"], str(tmp_path / "t"))
-    text = md.read_text()
-    runs = find_runs([root / "a", root / "b"])
-    for algo in ("iql", "bc", "qdot"):
-        scores = [r.final["normalized_score"] for r in runs if r.algo == algo]
-        m, se = mean_stderr(scores)
-        assert f"{m:.1f} ± {se:.1f}" in text
-    header = text.splitlines()[0]
+    lines = md.read_text().splitlines()
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
     assert header.index("BC") < header.index("IQL") < header.index("Q-DOT")
-    assert text.count("**") >= 4  # the best per row and per total in bold
-    assert "locomotion total" in text
+    rows = {r.strip("|").split("|")[0].strip(): [c.strip() for c in r.strip("|").split("|")] for r in lines[2:]
+            if r.startswith("|")}
+    name = {"bc": "BC", "iql": "IQL", "qdot": "Q-DOT"}
+    cells = _final_scores([root / "a", root / "b"])
+    assert cells
+    for (dataset, algo), scores in cells.items():
+        m, se = _by_hand(scores)
+        assert rows[dataset][header.index(name[algo])].strip("*") == f"{m:.1f} ± {se:.1f}"
+    # each row's best mean is bold, and the domain total is the sum of the per-dataset means
+    for dataset in {d for d, _ in cells}:
+        means = {a: _by_hand(v)[0] for (d, a), v in cells.items() if d == dataset}
+        best = max(means, key=means.get)
+        assert rows[dataset][header.index(name[best])].startswith("**")
+    datasets = {d for d, _ in cells}
+    for algo in name:
+        if all((d, algo) in cells for d in datasets):
+            total = sum(_by_hand(cells[(d, algo)])[0] for d in datasets)
+            assert rows["locomotion total"][header.index(name[algo])].strip("*") == f"{total:.1f}"
     assert "\\textbf{" in tex.read_text() and "\\pm" in tex.read_text()
 
 
-def test_figures_are_written(sweeps, tmp_path):
+def test_figures_plot_the_values_of_the_run_directories(sweeps, tmp_path, monkeypatch):
+    """The plotted points are checked against values computed here from the run directories."""
     root, _, _ = sweeps
+    figures = []
+    real_save = plots._save
+    monkeypatch.setattr(plots, "_save", lambda plt, fig, out: (figures.append(fig), real_save(plt, fig, out))[1])
+
+    # curves: one line per algorithm, mean over seeds at every evaluation step
+    path = plots.plot_curves([root / "a"], tmp_path / "c.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    evals = {}
+    for f in sorted((root / "a").rglob("evaluations.jsonl")):
+        cfg = json.loads((f.parent / "config.json").read_text())
+        rows = [json.loads(x) for x in f.read_text().splitlines() if x.strip()]
+        evals.setdefault((cfg["data"]["id"], cfg["algo"]), []).append({e["step"]: e["normalized_score"] for e in rows})
+    lines = {(ax.get_title(), ln.get_label().split(" (")[0]): ln for ax in figures[-1].axes for ln in ax.get_lines()}
+    assert len(lines) == len(evals)
+    for (dataset, algo), curves in evals.items():
+        ln = lines[(dataset, algo)]
+        steps = sorted(set.intersection(*[set(c) for c in curves]))
+        np.testing.assert_array_equal(ln.get_xdata(), steps)
+        np.testing.assert_allclose(ln.get_ydata(), [np.mean([c[s] for c in curves]) for s in steps], rtol=1e-12)
+
+    # alpha: mean final score per alpha, on a log axis
+    plots.plot_alpha([root / "b"], tmp_path / "a.png")
+    by_alpha = {}
+    for f in sorted((root / "b").rglob("final.json")):
+        cfg = json.loads((f.parent / "config.json").read_text())
+        by_alpha.setdefault(float(cfg["agent"]["alpha"]), []).append(json.loads(f.read_text())["normalized_score"])
+    ax = figures[-1].axes[0]
+    ln = next(x for x in ax.get_lines() if x.get_linestyle() not in ("None", "none", ""))  # not the caps
+    alphas = sorted(by_alpha)
+    np.testing.assert_allclose(np.asarray(ln.get_xdata(), float), alphas)
+    np.testing.assert_allclose(np.asarray(ln.get_ydata(), float), [np.mean(by_alpha[a]) for a in alphas], rtol=1e-12)
+    assert ax.get_xscale() == "log"
+
+    # transport: one point per trajectory at (mean ||a - T||, return)
     qrun = next(r.path for r in find_runs([root / "b"]))
     returns, dist, _ = plots.transport_points(qrun)
     assert len(returns) == len(dist) > 10 and np.all(dist >= 0)
-    for path in (plots.plot_transport(qrun, tmp_path / "t.png"), plots.plot_alpha([root / "b"], tmp_path / "a.png"),
-                 plots.plot_curves([root / "a"], tmp_path / "c.png"),
-                 plots.plot_transport([r.path for r in find_runs([root / "b"])], tmp_path / "t2.png")):
-        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5000
+    plots.plot_transport(qrun, tmp_path / "t.png")
+    offsets = figures[-1].axes[0].collections[0].get_offsets()
+    np.testing.assert_allclose(np.asarray(offsets), np.stack([dist, returns], 1), rtol=1e-6)
+    assert f"r = {np.corrcoef(dist, returns)[0, 1]:.2f}" in figures[-1].axes[0].get_title()
 
 
 def test_sweep_cli_passes_train_args_after_double_dash_and_pins_cores(tmp_path, capsys, monkeypatch):
