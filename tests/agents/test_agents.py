@@ -144,10 +144,27 @@ TASK_SHAPES = [(17, 6), (29, 8), (59, 9)]
 
 
 @pytest.mark.parametrize("variant,shape", [("iql-bf16", s) for s in TASK_SHAPES] + [("qdot-icnn-bf16", (17, 6))])
-def test_bf16_update_runs_at_every_task_shape(variant, shape):
-    """A compiled bf16 update executes at the tasks' shapes. Regression: a transpose of a matrix with
-    fewer than two column blocks was folded into its product, and XLA's CPU runtime refused the
-    resulting bf16 product (UNIMPLEMENTED: DotThunk BF16 x BF16 = F32) on halfcheetah shapes."""
+def test_bf16_update_matches_fp32_within_bf16_rounding_at_every_task_shape(variant, shape):
+    """A compiled bf16 update executes at the tasks' shapes and computes what the fp32 update
+    computes, within bf16 rounding (8 mantissa bits: relative 2^-8 per operand; the losses, values
+    and advantages of the step agree to 3%, and the parameter changes point the same way).
+    Regression: a transpose of a matrix with fewer than two column blocks was folded into its
+    product, and XLA's CPU runtime refused the resulting bf16 product (UNIMPLEMENTED: DotThunk
+    BF16 x BF16 = F32) on halfcheetah shapes."""
     algo, agent = make(variant, obs_dim=shape[0], act_dim=shape[1])
-    agent, metrics = jax.jit(algo.update)(agent, batch(obs_dim=shape[0], act_dim=shape[1]))
+    _, agent32 = make(variant.replace("-bf16", ""), obs_dim=shape[0], act_dim=shape[1])
+    data = batch(obs_dim=shape[0], act_dim=shape[1])
+    assert same(agent.critic.params, agent32.critic.params)  # the same initialisation
+    new, metrics = jax.jit(algo.update)(agent, data)
+    new32, metrics32 = jax.jit(agents.get(VARIANTS[variant][0]).update)(agent32, data)
     assert all(np.isfinite(float(v)) for v in jax.tree_util.tree_leaves(metrics))
+    for key in ("value_loss", "critic_loss", "actor_loss", "q", "v", "adv_mean"):
+        np.testing.assert_allclose(float(metrics[key]), float(metrics32[key]), rtol=3e-2, atol=1e-3, err_msg=key)
+    # the parameter steps agree in direction (Adam's first step is about lr * sign(grad))
+    for name in ("critic", "value", "actor"):
+        d16 = np.concatenate([np.ravel(n - o) for n, o in zip(leaves(getattr(new, name).params),
+                                                              leaves(getattr(agent, name).params))])
+        d32 = np.concatenate([np.ravel(n - o) for n, o in zip(leaves(getattr(new32, name).params),
+                                                              leaves(getattr(agent32, name).params))])
+        cos = float(d16 @ d32 / (np.linalg.norm(d16) * np.linalg.norm(d32)))
+        assert cos > 0.9, (name, cos)
