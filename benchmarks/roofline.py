@@ -53,7 +53,37 @@ TRACED_UPDATES = 50
 ALONE_REPS = 400
 
 _SHAPE = re.compile(r"^(\w+)\[([\d,]*)\]")
-_INSTR = re.compile(r"^\s*(?:ROOT )?%([\w.\-]+) = (\S+?)(?:\{[\d,]*\})? (\w[\w\-]*)\((.*)$")
+_INSTR = re.compile(r"^\s*(?:ROOT )?%([\w.\-]+) = (.*)$")
+_OP = re.compile(r"^(\S+?)(?:\{[\d,]*\})? (\w[\w\-]*)\((.*)$")
+
+
+def _split_instruction(line: str):
+    """``(name, shape, op, rest)`` of an HLO instruction line, tuple shapes included, or None."""
+    m = _INSTR.match(line)
+    if not m:
+        return None
+    name, tail = m.groups()
+    if tail.startswith("("):  # a tuple shape: skip to its closing parenthesis
+        depth = 0
+        for i, c in enumerate(tail):
+            depth += {"(": 1, ")": -1}.get(c, 0)
+            if depth == 0:
+                break
+        op = re.match(r"^ (\w[\w\-]*)\((.*)$", tail[i + 1:])
+        return (name, tail[:i + 1], *op.groups()) if op else None
+    op = _OP.match(tail)
+    return (name, *op.groups()) if op else None
+
+
+def _operands(rest: str) -> list[str]:
+    """The instruction names in an operand list (up to its closing parenthesis)."""
+    depth, end = 1, len(rest)
+    for i, c in enumerate(rest):
+        depth += {"(": 1, ")": -1}.get(c, 0)
+        if depth == 0:
+            end = i
+            break
+    return re.findall(r"%([\w.\-]+)", rest[:end])
 _COMP = re.compile(r"^(?:ENTRY )?%([\w.\-]+) .*\{$")
 
 
@@ -77,14 +107,15 @@ def parse_hlo(text: str) -> dict[str, dict]:
         if cm:
             comp = cm.group(1)
             continue
-        im = _INSTR.match(line)
-        if not im or comp is None:
+        parts = _split_instruction(line)
+        if not parts or comp is None:
             continue
-        name, shape, op, rest = im.groups()
+        name, shape, op, rest = parts
         label = re.search(r'op_name="([^"]*)"', rest)
         calls = re.search(r"calls=%([\w.\-]+)", rest)
         kind = re.search(r'"kind":"(\w+)"', rest)
         comps[comp][name] = {"op": op, "shape": shape, "computation": comp, "rest": rest,
+                             "operands": _operands(rest),
                              "calls": calls.group(1) if calls else None,
                              "fusion_kind": kind.group(1) if kind else None,
                              "label": label.group(1) if label else ""}
@@ -93,8 +124,7 @@ def parse_hlo(text: str) -> dict[str, dict]:
         for name, ins in body.items():
             ins["dots"] = []
             if ins["op"] == "dot":
-                operands = re.findall(r"%([\w.\-]+)", ins["rest"].split(")")[0])
-                lhs, rhs = (body[o]["shape"] for o in operands[:2])
+                lhs, rhs = (body[o]["shape"] for o in ins["operands"][:2])
                 contract = _attr(ins["rest"], "lhs_contracting_dims")
                 k = math.prod(_dims(lhs)[d] for d in contract)
                 ins["dots"].append({"lhs": lhs, "rhs": rhs, "out": ins["shape"],
@@ -123,6 +153,26 @@ def _trace(fn, *args) -> list[dict]:
     shutil.rmtree(trace_dir, ignore_errors=True)
     skip = re.compile(r"^\$|Thunk|Pjit|Execute|shard_args")
     return [e for e in events if e.get("ph") == "X" and not skip.search(e["name"])]
+
+
+def exclusive(events: list[dict]) -> list[dict]:
+    """The events with ``self``: their duration less that of the events nested in them on the same
+    thread (a ``while`` thunk contains its body's thunks; a kernel can contain its own spans)."""
+    out = []
+    by_tid = collections.defaultdict(list)
+    for e in events:
+        by_tid[e["tid"]].append(dict(e, self=e["dur"]))
+    for evs in by_tid.values():
+        evs.sort(key=lambda e: (e["ts"], -e["dur"]))
+        stack = []
+        for e in evs:
+            while stack and e["ts"] >= stack[-1]["ts"] + stack[-1]["dur"]:
+                stack.pop()
+            if stack:
+                stack[-1]["self"] -= e["dur"]
+            stack.append(e)
+        out += evs
+    return out
 
 
 def signature(d: dict) -> str:
@@ -154,10 +204,66 @@ def alone_us(d: dict) -> tuple[float, str]:
     jax.block_until_ready(f(lhs))
     hlo = parse_hlo(f.lower(lhs).compile().as_text())
     names = {n for n, ins in hlo.items() if products(ins)}
-    events = [e for e in _trace(f, lhs) if e["name"] in names]
+    events = [e for e in exclusive(_trace(f, lhs)) if e["name"] in names]
     kinds = collections.Counter(hlo[e["name"]]["op"] if hlo[e["name"]]["op"] == "dot" else
                                 hlo[e["name"]]["fusion_kind"] or "fusion" for e in events)
-    return sum(e["dur"] for e in events) / ALONE_REPS, ",".join(kinds)
+    return sum(e["self"] for e in events) / ALONE_REPS, ",".join(kinds)
+
+
+def loop_body(hlo: dict[str, dict], trips: int) -> str:
+    """The computation of the training loop's body: the ``while`` with ``trips`` iterations."""
+    for ins in hlo.values():
+        if ins["op"] == "while" and f'"known_trip_count":{{"n":"{trips}"}}' in ins["rest"]:
+            body = re.search(r"body=%([\w.\-]+)", ins["rest"])
+            if body:
+                return body.group(1)
+    raise ValueError(f"no while loop of {trips} iterations in the module")
+
+
+def schedule(hlo: dict[str, dict], comp: str, us: dict[str, float], threads: int) -> dict:
+    """Lower bounds on one iteration of ``comp`` from its dependency graph, each instruction taking
+    ``us[name]`` and none split across threads: the critical path (any number of threads) and a greedy
+    list schedule on ``threads`` threads, highest remaining path first (a schedule that exists, so an
+    upper bound on the best one)."""
+    nodes = {n: ins for n, ins in hlo.items() if ins["computation"] == comp}
+    deps = {n: [o for o in ins["operands"] if o in nodes] for n, ins in nodes.items()}
+    users = collections.defaultdict(list)
+    for n, ds in deps.items():
+        for d in ds:
+            users[d].append(n)
+    order, seen = [], set()
+    for n in nodes:  # iterative post-order: operands before users
+        stack = [(n, False)]
+        while stack:
+            x, done = stack.pop()
+            if done:
+                order.append(x)
+            elif x not in seen:
+                seen.add(x)
+                stack.append((x, True))
+                stack.extend((d, False) for d in deps[x] if d not in seen)
+    t = {n: us.get(n, 0.0) for n in nodes}
+    bottom = {}
+    for n in reversed(order):
+        bottom[n] = t[n] + max((bottom[u] for u in users[n]), default=0.0)
+    finish, pending = {}, {n: len(deps[n]) for n in nodes}
+    ready = [n for n in nodes if pending[n] == 0]
+    free = [0.0] * threads
+    earliest = collections.defaultdict(float)
+    while ready:
+        ready.sort(key=lambda n: (-bottom[n], n))
+        n = ready.pop(0)
+        i = min(range(threads), key=lambda j: max(free[j], earliest[n]))
+        start = max(free[i], earliest[n])
+        finish[n] = free[i] = start + t[n]
+        for u in users[n]:
+            earliest[u] = max(earliest[u], finish[n])
+            pending[u] -= 1
+            if pending[u] == 0:
+                ready.append(u)
+    return {"serial_us": sum(t.values()), "critical_path_us": max(bottom.values(), default=0.0),
+            "list_schedule_us": max(finish.values(), default=0.0), "threads": threads,
+            "instructions": len(nodes)}
 
 
 def where(label: str) -> str:
@@ -200,9 +306,11 @@ def main():
     flops = flops_per_update(algo, agent, batch)
     peak = matmul_peak()
 
-    per_ins = collections.defaultdict(float)
-    for e in events:
-        per_ins[e["name"]] += e["dur"] / TRACED_UPDATES
+    per_ins = collections.defaultdict(float)  # exclusive time: no nested thunk counted twice
+    inclusive = collections.defaultdict(float)  # with nested thunks: a node of the schedule
+    for e in exclusive(events):
+        per_ins[e["name"]] += e["self"] / TRACED_UPDATES
+        inclusive[e["name"]] += e["dur"] / TRACED_UPDATES
     matmul_rows = collections.OrderedDict()
     other = collections.defaultdict(float)
     other_where = collections.defaultdict(float)
@@ -244,6 +352,8 @@ def main():
            "other_by_kind_us": dict(sorted(other.items(), key=lambda kv: -kv[1])),
            "other_by_where_us": dict(sorted(other_where.items(), key=lambda kv: -kv[1])),
            "threads": 1 if opts.layout == "per_core" else (os.cpu_count() or 1), "unmatched_us": unmatched}
+    body = loop_body(hlo, TRACED_UPDATES)
+    res["schedule"] = schedule(hlo, body, inclusive, os.cpu_count() or 1)
     out = HERE / "results" / f"roofline_{opts.algo}_{opts.layout}"
     out.with_suffix(".json").write_text(json.dumps(res, indent=2))
     md = to_markdown(res)
@@ -262,15 +372,23 @@ def gap_sentence(r: dict) -> str:
         s += (f"On one core the products take {r['matmul_us']:.0f} µs of thunk time "
               f"({100 * r['matmul_us'] / tgt:.0f}% of the allowed time) and everything else {other:.0f} µs. ")
         if r["thunk_us_per_update"] > 1.02 * wall:
-            s += (f"The thunk times sum to {r['thunk_us_per_update']:.0f} µs, more than the wall clock: the "
-                  "executor interleaves independent thunks on the one core, so each operation's time in the "
-                  "step is overstated, and the stand-alone times are the better measure of the products. ")
+            s += (f"The thunk times sum to {r['thunk_us_per_update']:.0f} µs, more than the wall clock measured "
+                  "without the profiler: tracing adds its own cost to every thunk. ")
     else:
         s += (f"With {n} threads the operations overlap (the executor runs independent thunks at once): "
               f"{r['thunk_us_per_update']:.0f} µs of thread time in {wall:.0f} µs, so {max(idle, 0):.0f} "
               f"thread-µs of the {n * wall:.0f} available are idle, waiting on dependencies. Thread time: "
               f"products {r['matmul_us']:.0f} µs, everything else {other:.0f} µs. ")
     return s
+
+
+def schedule_sentence(r: dict) -> str:
+    sch = r["schedule"]
+    return (f"The loop body's {sch['instructions']} instructions as a dependency graph, each taking its "
+            f"time in this trace and none split across threads: {sch['serial_us']:.0f} µs in series, a "
+            f"critical path of {sch['critical_path_us']:.0f} µs, and a greedy schedule on {sch['threads']} "
+            f"threads of {sch['list_schedule_us']:.0f} µs. (The instructions outside the body, the loop's "
+            "own bookkeeping, are not in these figures.)")
 
 
 def to_markdown(r: dict) -> str:
@@ -285,13 +403,13 @@ def to_markdown(r: dict) -> str:
              f"{r['matmul_flops_per_update'] / 1e9:.4f}).", "",
              "| per update | µs | % of peak |", "|---|---:|---:|",
              f"| wall clock (best of 5 calls) | {r['wall_us_per_update']:.0f} | {pct(r['flops_per_update'], r['wall_us_per_update']):.0f}% |",
-             f"| sum of XLA thunk times | {r['thunk_us_per_update']:.0f} | |",
+             f"| sum of XLA thunk times (nested thunks counted once) | {r['thunk_us_per_update']:.0f} | |",
              f"| matrix products, in the step | {r['matmul_us']:.0f} | {pct(r['matmul_flops_per_update'], r['matmul_us']):.0f}% (products only) |",
              f"| matrix products, each alone at its shape | {r['matmul_alone_us']:.0f} | {pct(r['matmul_flops_per_update'], r['matmul_alone_us']):.0f}% (products only) |",
              f"| everything else (elementwise, copies, reductions, loop) | {r['other_us']:.0f} | |",
              f"| **the target, {100 * tgt:.0f}% of peak** | **{r['target_us']:.0f}** | {100 * tgt:.0f}% |",
              f"| products alone, nothing else at all | {best:.0f} | {pct(r['flops_per_update'], best):.0f}% |",
-             "", gap_sentence(r), "",
+             "", gap_sentence(r), "", schedule_sentence(r), "",
              "Products, largest time first (µs per update; 'alone' is the same product in a compiled loop "
              "by itself; % of peak at that rate):", "",
              "| product (lhs @ rhs, T = transposed operand) [kernel] | n | MFLOP | µs in step | % peak | µs alone | % peak alone | where |",
