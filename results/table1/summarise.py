@@ -1,13 +1,17 @@
 """Table 1 at 100k steps: the numbers RESULTS.md quotes, from the run directories only.
 
-    python results/table1/summarise.py            # writes table.md, table.tex, summary.json here
+    python results/table1/summarise.py            # writes table.md, table.tex, summary.json and
+                                                  # curves.png, transport.png, alpha.png here
 
 Per dataset and algorithm, over the finished seeds: the final normalised score and the mean of the
 last three evaluations (steps 90k, 95k, 100k), each as mean ± standard error over seeds; per
 environment and in total, the sums of the per-dataset means (only where every dataset of the sum
 has the algorithm); Q-DOT's gain over IQL; AdvW against the best other algorithm on the
 medium-expert datasets; the alpha ablation; and, for every Q-DOT run on medium-replay (seed 0) whose
-checkpoint is kept, the correlation between trajectory return and mean transport distance.
+checkpoint is kept, the correlation between trajectory return and mean transport distance; and the
+core-hours the finished runs took. Figures (skipped while they have no finished run to draw):
+``curves.png`` (score against steps, every dataset and algorithm), ``transport.png`` (trajectory return
+against mean transport distance, the paper's Figure 2) and ``alpha.png`` (the ablation, Figure 3).
 """
 
 from __future__ import annotations
@@ -93,7 +97,45 @@ def render(t: dict, fmt: str) -> str:
     return "\n".join(out)
 
 
-def summary(t: dict, alpha_root: Path) -> dict:
+def core_seconds(run) -> float:
+    """Wall seconds of one single-threaded run: training from its logged rates (one line per compiled
+    call of ``steps_per_call`` updates; complete across resumes), evaluation from ``final.json``,
+    scaled up by the share of training done in the last session when the run was resumed."""
+    rows = [json.loads(x) for x in (Path(run.path) / "metrics.jsonl").read_text().splitlines() if x.strip()]
+    train, prev = 0.0, 0
+    for m in rows:
+        if m.get("updates_per_s"):
+            train += (m["step"] - prev) / m["updates_per_s"]
+        prev = m["step"]
+    f = run.final
+    last = f.get("train_s_this_session") or train
+    return train + f.get("eval_s_this_session", 0.0) * (train / last if last else 1.0)
+
+
+def transport_stats(run_dir: Path) -> dict:
+    """Pearson r between trajectory return and mean ||a - T(s, a)||, and the mean distance of the
+    lowest and highest quarter of trajectories by return (the paper: low-return data moves further)."""
+    from qdot.experiments.plots import transport_points
+
+    returns, dist, name = transport_points(run_dir)
+    order = np.argsort(returns)
+    q = max(len(order) // 4, 1)
+    return {"dataset": name, "trajectories": int(len(returns)),
+            "pearson_r": float(np.corrcoef(dist, returns)[0, 1]),
+            "distance_low_quarter": float(dist[order[:q]].mean()),
+            "distance_high_quarter": float(dist[order[-q:]].mean())}
+
+
+def transport_runs(root: Path) -> list[Path]:
+    return sorted(p.parent for p in root.glob("qdot/*-medium-replay-v5/default/s0/checkpoint.msgpack")
+                  if (p.parent / "final.json").exists())
+
+
+def finished(root: Path) -> list:
+    return [r for r in find_runs([root]) if r.final.get("steps") == STEPS] if root.exists() else []
+
+
+def summary(t: dict, alpha_root: Path, runs_root: Path | None = None, transport: bool = True) -> dict:
     cells = {f"{d}|{a}": {m: dict(zip(("mean", "stderr"), mean_stderr(v))) | {"seeds": len(v)}
                           for m, v in c.items()} for (d, a), c in t["cells"].items()}
     gain = {}
@@ -107,7 +149,38 @@ def summary(t: dict, alpha_root: Path) -> dict:
             alpha.setdefault(str(r.config["agent"]["alpha"]), []).append(scores(r))
     alpha = {k: {m: dict(zip(("mean", "stderr"), mean_stderr([x[m] for x in v]))) | {"seeds": len(v)}
                  for m in ("final", "last3")} for k, v in sorted(alpha.items(), key=lambda kv: float(kv[0]))}
-    return {"steps": STEPS, "commits": t["commits"], "cells": cells, "qdot_minus_iql": gain, "alpha": alpha}
+    mean = lambda d, a: float(np.mean(t["cells"][(d, a)]["final"])) if (d, a) in t["cells"] else None
+    advw_me = {}
+    for d in [d for d in DATASETS if d.endswith("medium-expert-v5")]:
+        if (d, "advw") in t["cells"]:
+            others = {a: mean(d, a) for (dd, a) in t["cells"] if dd == d and a != "advw"}
+            advw_me[d] = {"advw": mean(d, "advw"), "iql": mean(d, "iql"), "qdot": mean(d, "qdot"),
+                          "best_other": max(others.items(), key=lambda kv: kv[1]) if others else None}
+    hours = defaultdict(float)
+    for r in finished(runs_root or HERE / "runs"):
+        hours[r.algo] += core_seconds(r) / 3600
+    for r in finished(alpha_root):
+        hours["qdot (alpha ablation)"] += core_seconds(r) / 3600
+    hours = {k: round(v, 2) for k, v in sorted(hours.items())} | {"total": round(sum(hours.values()), 2)}
+    moved = [transport_stats(d) for d in transport_runs(runs_root or HERE / "runs")] if transport else []
+    return {"steps": STEPS, "commits": t["commits"], "cells": cells, "qdot_minus_iql": gain, "alpha": alpha,
+            "advw_on_medium_expert": advw_me, "transport": moved, "core_hours": hours}
+
+
+def figures(runs_root: Path, alpha_root: Path, out: Path) -> list[Path]:
+    """curves.png, transport.png and alpha.png from the finished runs (each skipped while empty)."""
+    from qdot.experiments import plots
+
+    made = []
+    done = [Path(r.path) for r in finished(runs_root)]
+    if done:
+        made.append(plots.plot_curves(done, out / "curves.png"))
+    moved = transport_runs(runs_root)
+    if moved:
+        made.append(plots.plot_transport(moved, out / "transport.png"))
+    if finished(alpha_root):
+        made.append(plots.plot_alpha([Path(r.path) for r in finished(alpha_root)], out / "alpha.png"))
+    return made
 
 
 def main() -> None:
@@ -116,6 +189,8 @@ def main() -> None:
     (HERE / "table.tex").write_text(render(t, "tex"))
     s = summary(t, HERE / "alpha")
     (HERE / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
+    for f in figures(HERE / "runs", HERE / "alpha", HERE):
+        print(f"wrote {f}")
     print((HERE / "table.md").read_text())
     json.dump({k: v for k, v in s.items() if k != "cells"}, sys.stdout, indent=2)
 

@@ -1,0 +1,81 @@
+"""results/table1/summarise.py, the one command behind Table 1 at 100k: its cells, totals, AdvW's
+medium-expert comparison and core-hours equal numbers computed by hand from fake run directories."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("summarise", ROOT / "results" / "table1" / "summarise.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _run(root, algo, ds, seed, evals, rates, eval_s, train_s=None, steps=100_000, alpha=None):
+    d = root / algo / ds / ("default" if alpha is None else f"alpha{alpha:g}") / f"s{seed}"
+    d.mkdir(parents=True)
+    agent = {"alpha": alpha} if alpha is not None else {}
+    (d / "config.json").write_text(json.dumps({"algo": algo, "run": {"seed": seed}, "agent": agent,
+                                               "data": {"id": ds, "domain": "locomotion"}}))
+    (d / "evaluations.jsonl").write_text("".join(json.dumps({"step": 5000 * (i + 1), "normalized_score": s}) + "\n"
+                                                 for i, s in enumerate(evals)))
+    (d / "metrics.jsonl").write_text("".join(json.dumps({"step": 50_000 * (i + 1), "updates_per_s": r}) + "\n"
+                                             for i, r in enumerate(rates)))
+    train = sum(50_000 / r for r in rates)
+    (d / "final.json").write_text(json.dumps({"normalized_score": evals[-1], "steps": steps, "commit": "c0ffee",
+                                              "eval_s_this_session": eval_s,
+                                              "train_s_this_session": train if train_s is None else train_s}))
+    return d
+
+
+@pytest.mark.fast
+def test_cells_totals_advw_and_core_hours(tmp_path):
+    S = _module()
+    runs, alpha = tmp_path / "runs", tmp_path / "alpha"
+    rng = np.random.default_rng(0)
+    finals = {}
+    for algo in ("iql", "advw"):
+        for ds in S.DATASETS:
+            for seed in range(3):
+                ev = list(np.round(rng.uniform(0, 100, 4), 3))
+                finals[(algo, ds, seed)] = ev
+                _run(runs, algo, ds, seed, ev, rates=[100.0, 200.0], eval_s=36.0)
+    # a resumed run: only half its training in the last session, so its evaluation time doubles
+    _run(runs, "bc", S.DATASETS[0], 0, [10.0, 20.0, 30.0], rates=[50.0, 50.0], eval_s=100.0, train_s=1000.0)
+    # unfinished (fewer steps) runs are left out
+    _run(runs, "bc", S.DATASETS[1], 0, [99.0], rates=[50.0], eval_s=1.0, steps=5000)
+    for a, sc in ((1.0, 40.0), (20.0, 60.0)):
+        _run(alpha, "qdot", "hopper-medium-v5", 0, [sc], rates=[100.0], eval_s=0.0, alpha=a)
+
+    t = S.collect(runs)
+    s = S.summary(t, alpha, runs, transport=False)
+    d = "hopper-medium-expert-v5"
+    f = [finals[("advw", d, k)][-1] for k in range(3)]
+    cell = s["cells"][f"{d}|advw"]["final"]
+    assert cell["mean"] == pytest.approx(np.mean(f)) and cell["stderr"] == pytest.approx(np.std(f, ddof=1) / np.sqrt(3))
+    l3 = [np.mean(finals[("advw", d, k)][-3:]) for k in range(3)]
+    assert s["cells"][f"{d}|advw"]["last3"]["mean"] == pytest.approx(np.mean(l3))
+    me = s["advw_on_medium_expert"][d]
+    assert me["advw"] == pytest.approx(np.mean(f))
+    assert me["iql"] == pytest.approx(np.mean([finals[("iql", d, k)][-1] for k in range(3)]))
+    assert f"{S.DATASETS[1]}|bc" not in s["cells"]
+    # core-hours: 54 runs of 250 + 500 s training and 36 s evaluation; the resumed bc run 2000 + 200 s
+    assert s["core_hours"]["iql"] == pytest.approx(27 * (750 + 36) / 3600, abs=0.01)
+    assert s["core_hours"]["bc"] == pytest.approx(2200 / 3600, abs=0.01)
+    assert s["core_hours"]["qdot (alpha ablation)"] == pytest.approx(2 * 500 / 3600, abs=0.01)
+    assert s["alpha"]["1.0"]["final"]["mean"] == 40.0 and s["alpha"]["20.0"]["final"]["mean"] == 60.0
+
+    md = S.render(t, "md")
+    total = sum(np.mean([finals[("iql", ds, k)][-1] for k in range(3)]) for ds in S.DATASETS)
+    row = next(line for line in md.splitlines() if line.startswith("| locomotion total"))
+    assert f"{total:.1f}" in row
+
+    made = S.figures(runs, alpha, tmp_path)
+    assert sorted(p.name for p in made) == ["alpha.png", "curves.png"]  # no Q-DOT checkpoint: no transport
