@@ -31,6 +31,16 @@ ENVS = ("halfcheetah", "hopper", "walker2d")
 KINDS = ("medium", "medium-replay", "medium-expert")
 DATASETS = [f"{e}-{k}-v5" for e in ENVS for k in KINDS]
 STEPS = 100_000
+#: The paper's Table 1 (D4RL v2 datasets, 1M steps) for the algorithms run here, in DATASETS' order.
+#: The datasets differ (qdot generates v5 datasets with D4RL's recipe), so these are the reference
+#: the comparison is read against, not a target for the same numbers. Totals are summed from these
+#: rows; the paper prints 692.4 for IQL (rows: 692.6) and 480.1 for AdvW (rows: 484.4).
+PAPER = {"bc": [42.6, 36.6, 55.2, 52.9, 18.1, 52.5, 75.3, 26.0, 107.5],
+         "pbc": [42.5, 40.6, 92.9, 56.9, 75.9, 110.9, 75.0, 62.5, 109.0],
+         "td3bc": [48.3, 44.6, 90.7, 59.3, 60.9, 98.0, 83.7, 81.8, 110.1],
+         "iql": [47.4, 44.2, 86.7, 66.3, 94.7, 91.5, 78.3, 73.9, 109.6],
+         "advw": [48.6, 44.2, 22.6, 61.2, 48.1, 17.6, 80.7, 68.9, 92.5],
+         "qdot": [47.9, 43.7, 89.6, 76.7, 97.4, 93.1, 83.0, 70.7, 110.3]}
 
 
 def scores(run) -> dict:
@@ -135,6 +145,30 @@ def finished(root: Path) -> list:
     return [r for r in find_runs([root]) if r.final.get("steps") == STEPS] if root.exists() else []
 
 
+def render_paper(fmt: str = "md") -> str:
+    """The paper's numbers in the layout of our table (markdown only)."""
+    algos = [a for a in ALGO_ORDER if a in PAPER]
+    lines = ["### the paper's Table 1 (D4RL v2 datasets, 1M steps), for reference", "",
+             "| dataset | " + " | ".join(ALGO_NAMES[a] for a in algos) + " |", "|" + "---|" * (len(algos) + 1)]
+    for i, d in enumerate(DATASETS):
+        lines.append(f"| {d.replace('-v5', '-v2')} | " + " | ".join(f"{PAPER[a][i]:.1f}" for a in algos) + " |")
+    for e in ENVS:
+        idx = [i for i, d in enumerate(DATASETS) if d.startswith(e + "-")]
+        lines.append(f"| {e} total | " + " | ".join(f"{sum(PAPER[a][i] for i in idx):.1f}" for a in algos) + " |")
+    lines.append("| locomotion total | " + " | ".join(f"{sum(PAPER[a]):.1f}" for a in algos) + " |")
+    lines += ["", "Totals summed from the rows; the paper prints 692.4 for IQL and 480.1 for AdvW."]
+    return "\n".join(lines) + "\n"
+
+
+def totals(t: dict, metric: str = "final") -> dict:
+    """Locomotion totals (sums of per-dataset means) of the algorithms with every dataset finished."""
+    out = {}
+    for a in {a for _, a in t["cells"]}:
+        if all((d, a) in t["cells"] for d in DATASETS):
+            out[a] = float(sum(np.mean(t["cells"][(d, a)][metric]) for d in DATASETS))
+    return dict(sorted(out.items()))
+
+
 def summary(t: dict, alpha_root: Path, runs_root: Path | None = None, transport: bool = True) -> dict:
     cells = {f"{d}|{a}": {m: dict(zip(("mean", "stderr"), mean_stderr(v))) | {"seeds": len(v)}
                           for m, v in c.items()} for (d, a), c in t["cells"].items()}
@@ -163,7 +197,10 @@ def summary(t: dict, alpha_root: Path, runs_root: Path | None = None, transport:
         hours["qdot (alpha ablation)"] += core_seconds(r) / 3600
     hours = {k: round(v, 2) for k, v in sorted(hours.items())} | {"total": round(sum(hours.values()), 2)}
     moved = [transport_stats(d) for d in transport_runs(runs_root or HERE / "runs")] if transport else []
-    return {"steps": STEPS, "commits": t["commits"], "cells": cells, "qdot_minus_iql": gain, "alpha": alpha,
+    return {"steps": STEPS, "commits": t["commits"], "cells": cells,
+            "locomotion_total": {m: totals(t, m) for m in ("final", "last3")},
+            "paper_locomotion_total": {a: round(sum(v), 1) for a, v in PAPER.items()},
+            "qdot_minus_iql": gain, "alpha": alpha,
             "advw_on_medium_expert": advw_me, "transport": moved, "core_hours": hours}
 
 
@@ -185,7 +222,7 @@ def figures(runs_root: Path, alpha_root: Path, out: Path) -> list[Path]:
 
 def main() -> None:
     t = collect(HERE / "runs")
-    (HERE / "table.md").write_text(render(t, "md"))
+    (HERE / "table.md").write_text(render(t, "md") + "\n" + render_paper())
     (HERE / "table.tex").write_text(render(t, "tex"))
     s = summary(t, HERE / "alpha")
     (HERE / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
