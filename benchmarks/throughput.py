@@ -105,10 +105,21 @@ def _cost_flops(f, *args) -> float:
 
 def flops_per_update(algo, agent, batch) -> float:
     """XLA's FLOP count of one update. XLA counts the body of a loop once, so AdvW's count adds its
-    ``disc_steps - 1`` further discriminator steps (``advw.discriminator_step``)."""
+    ``disc_steps - 1`` further discriminator steps (``advw.discriminator_step``); and it counts both
+    branches of a ``lax.cond``, so TD3+BC's delayed actor update is counted at ``1 / policy_delay``."""
     from qdot.agents import advw
 
     flops = _cost_flops(algo.update, agent, batch)
+    if algo.name == "td3bc" and agent.config.policy_delay > 1:
+        # XLA counts both branches of the lax.cond that runs the actor every policy_delay-th step;
+        # count the update once with the cond taking its skip branch, then add the actor's share
+        cond = jax.lax.cond
+        jax.lax.cond = lambda pred, true_fn, false_fn, *ops: false_fn(*ops)
+        try:
+            critic_only = _cost_flops(lambda ag, b: algo.update(ag, b), agent, batch)  # a fresh trace
+        finally:
+            jax.lax.cond = cond
+        flops = critic_only + (flops - critic_only) / agent.config.policy_delay
     if algo.name == "advw" and agent.config.disc_steps > 1:
         s, a = batch["observations"], batch["actions"]
         mu, log_std = agent.actor.apply_fn(agent.actor.params, s)
