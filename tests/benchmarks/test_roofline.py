@@ -51,3 +51,19 @@ def test_where_strips_the_chunk_prefix_and_names():
     label = "jit(chunk)/while/body/closed_call/transpose(jvp(DoubleCritic))/vmap(VmapCritic_0)/MLP_0/Dense_1/dot_general"
     assert R.where(label) == "transpose(jvp(DoubleCritic))/vmap(VmapCritic_0)/MLP_0"
     assert R.where("") == "(no op_name)"
+
+
+@pytest.mark.fast
+def test_schedule_critical_path_and_two_threads_by_hand():
+    R = _roofline()
+    # a(4) -> b(3) -> d(1); c(5) independent -> d; e(2) independent; other computation ignored
+    graph = {"a": [], "b": ["a"], "c": [], "d": ["b", "c"], "e": [], "x": []}
+    hlo = {n: {"computation": "body" if n != "x" else "other", "operands": ops} for n, ops in graph.items()}
+    us = {"a": 4.0, "b": 3.0, "c": 5.0, "d": 1.0, "e": 2.0, "x": 100.0}
+    one = R.schedule(hlo, "body", us, 1)
+    two = R.schedule(hlo, "body", us, 2)
+    assert one["serial_us"] == two["serial_us"] == 15.0 and one["instructions"] == 5
+    assert two["critical_path_us"] == 8.0  # a, b, d
+    assert one["list_schedule_us"] == 15.0
+    # two threads: a(0-4) b(4-7) on one, c(0-5) e(5-7) on the other, d(7-8)
+    assert two["list_schedule_us"] == 8.0
