@@ -17,6 +17,18 @@ from qdot.experiments.runs import find_runs, mean_stderr
 
 #: Rows of T(s, a) computed per call when mapping a whole dataset.
 TRANSPORT_BATCH = 8192
+#: Panel order of the dataset kinds within an environment (the paper's table order); others follow.
+KIND_ORDER = ("random", "medium", "medium-replay", "medium-expert", "expert")
+
+
+def dataset_order(dataset_id: str) -> tuple:
+    """Sort key: environment, then kind in the paper's order (``hopper-medium-v5`` before
+    ``hopper-medium-replay-v5``), then the id itself."""
+    import re
+
+    env, _, rest = dataset_id.partition("-")
+    kind = re.sub(r"-v\d+$", "", rest)
+    return (env, KIND_ORDER.index(kind) if kind in KIND_ORDER else len(KIND_ORDER), dataset_id)
 
 
 def _plt():
@@ -109,11 +121,14 @@ def plot_curves(paths, out) -> Path:
             groups[r.dataset][r.algo].append({e["step"]: e["normalized_score"] for e in r.evaluations})
     plt = _plt()
     fig, axes = _grid(plt, max(len(groups), 1), 4.5, 3.4)
-    for ax, (dataset, by_algo) in zip(axes, sorted(groups.items())):
-        for algo, curves in sorted(by_algo.items()):
+    from qdot.experiments.table import ALGO_NAMES, ALGO_ORDER
+
+    rank = {a: i for i, a in enumerate(ALGO_ORDER)}
+    for ax, (dataset, by_algo) in zip(axes, sorted(groups.items(), key=lambda kv: dataset_order(kv[0]))):
+        for algo, curves in sorted(by_algo.items(), key=lambda kv: (rank.get(kv[0], len(rank)), kv[0])):
             steps = sorted(set.intersection(*[set(c) for c in curves]))
             stats = np.array([mean_stderr([c[s] for c in curves]) for s in steps])
-            ax.plot(steps, stats[:, 0], label=f"{algo} ({len(curves)} seeds)")
+            ax.plot(steps, stats[:, 0], label=f"{ALGO_NAMES.get(algo, algo)} ({len(curves)} seeds)")
             ax.fill_between(steps, stats[:, 0] - stats[:, 1], stats[:, 0] + stats[:, 1], alpha=0.2)
         ax.set(xlabel="gradient steps", ylabel="normalised score", title=dataset)
         ax.title.set_fontsize(9)

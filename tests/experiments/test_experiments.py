@@ -8,6 +8,7 @@ import pytest
 
 from qdot.behaviour.make import make_dataset
 from qdot.experiments import plots, table
+from qdot.experiments.table import ALGO_NAMES
 from qdot.experiments.runs import find_runs
 from qdot.experiments.sweep import SweepConfig, jobs, pick_layout, run_sweep
 
@@ -135,8 +136,10 @@ def test_figures_plot_the_values_of_the_run_directories(sweeps, tmp_path, monkey
         evals.setdefault((cfg["data"]["id"], cfg["algo"]), []).append({e["step"]: e["normalized_score"] for e in rows})
     lines = {(ax.get_title(), ln.get_label().split(" (")[0]): ln for ax in figures[-1].axes for ln in ax.get_lines()}
     assert len(lines) == len(evals)
+    titles = [ax.get_title() for ax in figures[-1].axes]
+    assert titles == sorted(titles, key=plots.dataset_order)
     for (dataset, algo), curves in evals.items():
-        ln = lines[(dataset, algo)]
+        ln = lines[(dataset, ALGO_NAMES.get(algo, algo))]
         steps = sorted(set.intersection(*[set(c) for c in curves]))
         np.testing.assert_array_equal(ln.get_xdata(), steps)
         np.testing.assert_allclose(ln.get_ydata(), [np.mean([c[s] for c in curves]) for s in steps], rtol=1e-12)
@@ -184,3 +187,12 @@ def test_table_rows_follow_the_papers_order():
     ds = ["walker2d-medium-expert-v5", "hopper-medium-replay-v5", "hopper-medium-v5", "halfcheetah-medium-v5"]
     assert sorted(ds, key=lambda d: table._row_key(d, "locomotion")) == [
         "halfcheetah-medium-v5", "hopper-medium-v5", "hopper-medium-replay-v5", "walker2d-medium-expert-v5"]
+
+
+@pytest.mark.fast
+def test_dataset_panel_order_follows_the_paper():
+    ids = ["hopper-medium-expert-v5", "halfcheetah-medium-v5", "hopper-medium-v5", "hopper-medium-replay-v5",
+           "antmaze-umaze-v2", "hopper-expert-v5", "hopper-random-v5"]
+    assert sorted(ids, key=plots.dataset_order) == [
+        "antmaze-umaze-v2", "halfcheetah-medium-v5", "hopper-random-v5", "hopper-medium-v5",
+        "hopper-medium-replay-v5", "hopper-medium-expert-v5", "hopper-expert-v5"]
