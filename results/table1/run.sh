@@ -4,21 +4,32 @@
 # unfinished ones resume). Evaluation: the locomotion protocol (every 5,000 steps, 10 episodes).
 #
 #   CORES=1 nohup results/table1/run.sh >> results/table1/sweep.log 2>&1 &
+#   # or the parts side by side, one core each (their run directories are disjoint):
+#   CORES=1 PARTS="grid advw" nohup results/table1/run.sh >> results/table1/sweep.log 2>&1 &
+#   CORES=0 PARTS=alpha nohup results/table1/run.sh >> results/table1/sweep_alpha.log 2>&1 &
 #
 # CORES: comma-separated CPU ids, one pinned single-threaded process each. QDOT_SRC: the source tree
 # the runs use (a worktree checked out at a fixed commit, so that edits in progress elsewhere never
-# reach a run; default: this checkout). The datasets must exist (`qdot data make ID`).
+# reach a run; default: this checkout). PARTS: which of grid (BC, 10%BC, TD3+BC, IQL, Q-DOT), alpha
+# (the ablation) and advw (AdvW's column) to run, in that order (default: all three). The datasets
+# must exist (`qdot data make ID`).
 set -u
 cd "$(dirname "$0")/../.."
 ROOT=$PWD/results/table1
 CORES=${CORES:-0,1}
 SRC=${QDOT_SRC:-$PWD}
 PY=${PY:-$PWD/.venv/bin/python}
+PARTS=${PARTS:-grid alpha advw}
 DATASETS=$(for e in halfcheetah hopper walker2d; do for k in medium medium-replay medium-expert; do
   printf '%s,' "$e-$k-v5"; done; done | sed 's/,$//')
 sweep() { (cd "$SRC" && PYTHONPATH="$SRC" "$PY" -m qdot.cli sweep --layout per_core --cores "$CORES" \
   --seeds 0,1,2 --steps 100000 "$@"); }
-# cheapest first; AdvW last (its step is the slowest)
-sweep --algos bc,pbc,td3bc,iql,qdot --datasets "$DATASETS" --root "$ROOT/runs"
-sweep --algos qdot --datasets hopper-medium-v5 --grid alpha=1,5,20,100 --root "$ROOT/alpha"
-sweep --algos advw --datasets "$DATASETS" --root "$ROOT/runs"
+for part in $PARTS; do
+  case $part in
+    # cheapest first; AdvW last (its step is the slowest)
+    grid) sweep --algos bc,pbc,td3bc,iql,qdot --datasets "$DATASETS" --root "$ROOT/runs" ;;
+    alpha) sweep --algos qdot --datasets hopper-medium-v5 --grid alpha=1,5,20,100 --root "$ROOT/alpha" ;;
+    advw) sweep --algos advw --datasets "$DATASETS" --root "$ROOT/runs" ;;
+    *) echo "run.sh: PARTS: unknown part '$part' (expected grid, alpha or advw)" >&2; exit 2 ;;
+  esac
+done
