@@ -27,8 +27,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import glob
-import gzip
 import json
 import math
 import os
@@ -43,12 +41,9 @@ import jax
 import jax.numpy as jnp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from throughput import HERE, SHAPES, _config, flops_per_update, matmul_peak, provenance, synthetic  # noqa: E402
+from throughput import HERE, flops_per_update, matmul_peak, provenance  # noqa: E402
+from trace_step import TRACED_UPDATES, traced_chunk, xla_events  # noqa: E402
 
-from qdot.training import loop  # noqa: E402
-
-#: Updates in the traced compiled call.
-TRACED_UPDATES = 50
 #: Repetitions of a product in its stand-alone loop.
 ALONE_REPS = 400
 
@@ -148,11 +143,9 @@ def _trace(fn, *args) -> list[dict]:
     trace_dir = tempfile.mkdtemp()
     with jax.profiler.trace(trace_dir):
         jax.block_until_ready(fn(*args))
-    path = glob.glob(f"{trace_dir}/**/*.trace.json.gz", recursive=True)[0]
-    events = json.load(gzip.open(path))["traceEvents"]
+    events = xla_events(trace_dir)
     shutil.rmtree(trace_dir, ignore_errors=True)
-    skip = re.compile(r"^\$|Thunk|Pjit|Execute|shard_args")
-    return [e for e in events if e.get("ph") == "X" and not skip.search(e["name"])]
+    return events
 
 
 def exclusive(events: list[dict]) -> list[dict]:
@@ -285,15 +278,8 @@ def main():
     ap.add_argument("--layout", default="per_core", choices=["per_core", "all_cores"],
                     help="label of the layout the XLA_FLAGS/taskset of the command set up")
     opts = ap.parse_args()
-    algo, cfg = _config(opts.algo, None)
-    obs_dim, act_dim = SHAPES["hopper"]
-    data = synthetic(100_000, obs_dim, act_dim)
-    agent = algo.create(cfg, obs_dim, act_dim, 0, 1_000_000)
-    chunk = loop.make_train_chunk(algo.update, TRACED_UPDATES, 256)
-    key = jax.random.PRNGKey(0)
+    algo, agent, chunk, data, key = traced_chunk(opts.algo)
     hlo = parse_hlo(chunk.lower(agent, data, key).compile().as_text())
-    agent, key, m = chunk(agent, data, key)
-    jax.block_until_ready(m)
     walls = []
     for _ in range(5):
         t0 = time.perf_counter()

@@ -37,7 +37,7 @@ TRACED_UPDATES = 50
 TOP_OPS = 25
 
 
-def _xla_events(trace_dir: str) -> list[dict]:
+def xla_events(trace_dir: str) -> list[dict]:
     path = glob.glob(f"{trace_dir}/**/*.trace.json.gz", recursive=True)[0]
     events = json.load(gzip.open(path))["traceEvents"]
     # XLA's thunks are named after HLO instructions; Python frames start with '$', runtime spans
@@ -46,23 +46,29 @@ def _xla_events(trace_dir: str) -> list[dict]:
     return [e for e in events if e.get("ph") == "X" and not skip.search(e["name"])]
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("algo", help="a key of throughput.ALGOS, e.g. qdot-icnn or qdot-icnn-bf16")
-    opts = ap.parse_args()
-    algo, cfg = _config(opts.algo, None)
+def traced_chunk(algo_key: str):
+    """``(algo, agent, chunk, data, key)``: the compiled call of ``TRACED_UPDATES`` updates at hopper
+    shapes and batch 256, as training runs it, compiled and run once."""
+    algo, cfg = _config(algo_key, None)
     obs_dim, act_dim = SHAPES["hopper"]
     data = synthetic(100_000, obs_dim, act_dim)
     agent = algo.create(cfg, obs_dim, act_dim, 0, 1_000_000)
     chunk = loop.make_train_chunk(algo.update, TRACED_UPDATES, 256)
-    key = jax.random.PRNGKey(0)
-    agent, key, m = chunk(agent, data, key)
+    agent, key, m = chunk(agent, data, jax.random.PRNGKey(0))
     jax.block_until_ready(m)
+    return algo, agent, chunk, data, key
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("algo", help="a key of throughput.ALGOS, e.g. qdot-icnn or qdot-icnn-bf16")
+    opts = ap.parse_args()
+    algo, agent, chunk, data, key = traced_chunk(opts.algo)
     trace_dir = tempfile.mkdtemp()
     with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
         agent, key, m = chunk(agent, data, key)
         jax.block_until_ready(m)
-    events = _xla_events(trace_dir)
+    events = xla_events(trace_dir)
     shutil.rmtree(trace_dir, ignore_errors=True)
     by_kind = collections.defaultdict(float)
     for e in events:
