@@ -15,5 +15,5 @@ for f in $(find results/table1/runs results/table1/alpha -name final.json 2>/dev
   fi
 done
 [ ${#paths[@]} -eq 0 ] && { echo "nothing new"; exit 0; }
-git add "${paths[@]}"
+git add -f "${paths[@]}"
 git commit -q -m "Table-1 runs: $(printf '%s\n' "${paths[@]}" | grep final.json | sed 's|results/table1/runs/||; s|/default/|:|; s|/final.json||' | tr '\n' ' ')(results/table1/run.sh)" -- "${paths[@]}" && git log --oneline | head -1
