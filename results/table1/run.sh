@@ -4,9 +4,11 @@
 # unfinished ones resume). Evaluation: the locomotion protocol (every 5,000 steps, 10 episodes).
 #
 #   CORES=1 nohup results/table1/run.sh >> results/table1/sweep.log 2>&1 &
-#   # or the parts side by side, one core each (their run directories are disjoint):
-#   CORES=1 PARTS="grid advw" nohup results/table1/run.sh >> results/table1/sweep.log 2>&1 &
-#   CORES=0 PARTS=alpha nohup results/table1/run.sh >> results/table1/sweep_alpha.log 2>&1 &
+#   # or the parts side by side, one core each. Their run directories are disjoint, and two sweeps
+#   # must never share a part (nothing locks a run directory against a second process):
+#   CORES=1 PARTS=grid nohup results/table1/run.sh >> results/table1/sweep.log 2>&1 &
+#   CORES=0 PARTS="alpha advw" nohup results/table1/run.sh >> results/table1/sweep_alpha.log 2>&1 &
+#   # (grid is ~16 core-hours, alpha + advw ~20: the two cores finish at about the same time)
 #
 # CORES: comma-separated CPU ids, one pinned single-threaded process each. QDOT_SRC: the source tree
 # the runs use (a worktree checked out at a fixed commit, so that edits in progress elsewhere never
