@@ -12,7 +12,7 @@
 #
 # CORES: comma-separated CPU ids, one pinned single-threaded process each. QDOT_SRC: the source tree
 # the runs use (a worktree checked out at a fixed commit, so that edits in progress elsewhere never
-# reach a run; default: this checkout). PARTS: which of grid (BC, 10%BC, TD3+BC, IQL, Q-DOT), alpha
+# reach a run; default: this checkout). PARTS: which of probe (IQL on hopper-medium-v5 only), grid (BC, 10%BC, TD3+BC, IQL, Q-DOT), alpha
 # (the ablation) and advw (AdvW's column) to run, in that order (default: all three). The datasets
 # must exist (`qdot data make ID`).
 set -u
@@ -29,9 +29,12 @@ sweep() { (cd "$SRC" && PYTHONPATH="$SRC" "$PY" -m qdot.cli sweep --layout per_c
 for part in $PARTS; do
   case $part in
     # cheapest first; AdvW last (its step is the slowest)
+    # IQL on hopper-medium-v5, the ablation's dataset, ahead of its turn in the grid: with the
+    # ablation's alpha = 20 runs (Q-DOT's default) it shows early how IQL and Q-DOT compare with BC there
+    probe) sweep --algos iql --datasets hopper-medium-v5 --root "$ROOT/runs" ;;
     grid) sweep --algos bc,pbc,td3bc,iql,qdot --datasets "$DATASETS" --root "$ROOT/runs" ;;
     alpha) sweep --algos qdot --datasets hopper-medium-v5 --grid alpha=1,5,20,100 --root "$ROOT/alpha" ;;
     advw) sweep --algos advw --datasets "$DATASETS" --root "$ROOT/runs" ;;
-    *) echo "run.sh: PARTS: unknown part '$part' (expected grid, alpha or advw)" >&2; exit 2 ;;
+    *) echo "run.sh: PARTS: unknown part '$part' (expected probe, grid, alpha or advw)" >&2; exit 2 ;;
   esac
 done
