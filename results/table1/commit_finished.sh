@@ -4,7 +4,7 @@
 # medium-replay, seed 0: the transport figure); unfinished runs are left to the sweep.
 cd "$(dirname "$0")/../.."
 paths=()
-for f in $(find results/table1/runs results/table1/alpha -name final.json 2>/dev/null | sort); do
+for f in $(find results/table1/runs results/table1/alpha results/table1/clip -name final.json 2>/dev/null | sort); do
   d=$(dirname "$f")
   if ! git ls-files --error-unmatch "$d/final.json" >/dev/null 2>&1; then
     case "$d" in

@@ -8,7 +8,8 @@ last three evaluations (steps 90k, 95k, 100k), each as mean ± standard error ov
 environment and in total, the sums of the per-dataset means (only where every dataset of the sum
 has the algorithm); Q-DOT's gain over IQL; AdvW against the best other algorithm on the
 medium-expert datasets; the alpha ablation; and, for every Q-DOT run on medium-replay (seed 0) whose
-checkpoint is kept, the correlation between trajectory return and mean transport distance; and the
+checkpoint is kept, the correlation between trajectory return and mean transport distance; Q-DOT
+with and without ``--clip-transport`` on hopper-medium-v5 (the open question of clipping T); and the
 core-hours the finished runs took. Figures (skipped while they have no finished run to draw):
 ``curves.png`` (score against steps, every dataset and algorithm), ``transport.png`` (trajectory return
 against mean transport distance, the paper's Figure 2) and ``alpha.png`` (the ablation, Figure 3).
@@ -169,7 +170,37 @@ def totals(t: dict, metric: str = "final") -> dict:
     return dict(sorted(out.items()))
 
 
-def summary(t: dict, alpha_root: Path, runs_root: Path | None = None, transport: bool = True) -> dict:
+def last_metric(run, key: str):
+    """The last logged value of a training metric (None when the run never logged it)."""
+    rows = [json.loads(x) for x in (Path(run.path) / "metrics.jsonl").read_text().splitlines() if x.strip()]
+    vals = [m[key] for m in rows if m.get(key) is not None]
+    return float(vals[-1]) if vals else None
+
+
+def clip_comparison(clip_root: Path, alpha_root: Path) -> dict:
+    """The open question of SPEC 3, on hopper-medium-v5: Q-DOT with T clipped to the action box before
+    the policy step (``--clip-transport``, the runs under ``clip_root``) against the paper's unclipped
+    default at the same alpha = 20 (the ablation's alpha = 20 runs). Per variant: final and last-three
+    scores (mean ± s.e. over seeds) and the share of transported actions outside the box at the last
+    logged step (of T before any clipping: psi is trained the same way in both)."""
+    groups = {"clip": [r for r in finished(clip_root) if r.config["agent"].get("clip_transport")],
+              "no_clip": [r for r in finished(alpha_root)
+                          if float(r.config["agent"].get("alpha", -1)) == 20.0
+                          and not r.config["agent"].get("clip_transport")]}
+    out = {}
+    for name, rs in groups.items():
+        if not rs:
+            continue
+        sc = [scores(r) for r in rs]
+        frac = [v for v in (last_metric(r, "transport_outside_frac") for r in rs) if v is not None]
+        out[name] = {m: dict(zip(("mean", "stderr"), mean_stderr([x[m] for x in sc]))) for m in ("final", "last3")}
+        out[name] |= {"seeds": sorted(r.seed for r in rs),
+                      "transport_outside_frac_last": float(np.mean(frac)) if frac else None}
+    return out
+
+
+def summary(t: dict, alpha_root: Path, runs_root: Path | None = None, transport: bool = True,
+            clip_root: Path | None = None) -> dict:
     cells = {f"{d}|{a}": {m: dict(zip(("mean", "stderr"), mean_stderr(v))) | {"seeds": len(v)}
                           for m, v in c.items()} for (d, a), c in t["cells"].items()}
     gain = {}
@@ -195,13 +226,17 @@ def summary(t: dict, alpha_root: Path, runs_root: Path | None = None, transport:
         hours[r.algo] += core_seconds(r) / 3600
     for r in finished(alpha_root):
         hours["qdot (alpha ablation)"] += core_seconds(r) / 3600
+    for r in finished(clip_root) if clip_root else []:
+        hours["qdot (clip-transport)"] += core_seconds(r) / 3600
     hours = {k: round(v, 2) for k, v in sorted(hours.items())} | {"total": round(sum(hours.values()), 2)}
     moved = [transport_stats(d) for d in transport_runs(runs_root or HERE / "runs")] if transport else []
     return {"steps": STEPS, "commits": t["commits"], "cells": cells,
             "locomotion_total": {m: totals(t, m) for m in ("final", "last3")},
             "paper_locomotion_total": {a: round(sum(v), 1) for a, v in PAPER.items()},
             "qdot_minus_iql": gain, "alpha": alpha,
-            "advw_on_medium_expert": advw_me, "transport": moved, "core_hours": hours}
+            "advw_on_medium_expert": advw_me, "transport": moved,
+            "clip_transport": clip_comparison(clip_root, alpha_root) if clip_root else {},
+            "core_hours": hours}
 
 
 def figures(runs_root: Path, alpha_root: Path, out: Path) -> list[Path]:
@@ -224,7 +259,7 @@ def main() -> None:
     t = collect(HERE / "runs")
     (HERE / "table.md").write_text(render(t, "md") + "\n" + render_paper())
     (HERE / "table.tex").write_text(render(t, "tex"))
-    s = summary(t, HERE / "alpha")
+    s = summary(t, HERE / "alpha", clip_root=HERE / "clip")
     (HERE / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
     for f in figures(HERE / "runs", HERE / "alpha", HERE):
         print(f"wrote {f}")

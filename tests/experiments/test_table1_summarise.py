@@ -18,16 +18,18 @@ def _module():
     return mod
 
 
-def _run(root, algo, ds, seed, evals, rates, eval_s, train_s=None, steps=100_000, alpha=None):
+def _run(root, algo, ds, seed, evals, rates, eval_s, train_s=None, steps=100_000, alpha=None, agent=None,
+         outside=None):
     d = root / algo / ds / ("default" if alpha is None else f"alpha{alpha:g}") / f"s{seed}"
     d.mkdir(parents=True)
-    agent = {"alpha": alpha} if alpha is not None else {}
+    agent = ({"alpha": alpha} if alpha is not None else {}) | (agent or {})
     (d / "config.json").write_text(json.dumps({"algo": algo, "run": {"seed": seed}, "agent": agent,
                                                "data": {"id": ds, "domain": "locomotion"}}))
     (d / "evaluations.jsonl").write_text("".join(json.dumps({"step": 5000 * (i + 1), "normalized_score": s}) + "\n"
                                                  for i, s in enumerate(evals)))
-    (d / "metrics.jsonl").write_text("".join(json.dumps({"step": 50_000 * (i + 1), "updates_per_s": r}) + "\n"
-                                             for i, r in enumerate(rates)))
+    extra = (lambda i: {}) if outside is None else (lambda i: {"transport_outside_frac": outside[i]})
+    (d / "metrics.jsonl").write_text("".join(json.dumps({"step": 50_000 * (i + 1), "updates_per_s": r} | extra(i))
+                                             + "\n" for i, r in enumerate(rates)))
     train = sum(50_000 / r for r in rates)
     (d / "final.json").write_text(json.dumps({"normalized_score": evals[-1], "steps": steps, "commit": "c0ffee",
                                               "eval_s_this_session": eval_s,
@@ -79,3 +81,26 @@ def test_cells_totals_advw_and_core_hours(tmp_path):
 
     made = S.figures(runs, alpha, tmp_path)
     assert sorted(p.name for p in made) == ["alpha.png", "curves.png"]  # no Q-DOT checkpoint: no transport
+
+
+@pytest.mark.fast
+def test_clip_transport_comparison(tmp_path):
+    """--clip-transport runs against the ablation's unclipped alpha = 20 runs: scores, seeds, the last
+    logged share of T outside the box; other alphas and clipped ablation runs stay out."""
+    S = _module()
+    clip, alpha = tmp_path / "clip", tmp_path / "alpha"
+    for seed, (ev, frac) in enumerate([([10.0, 20.0, 30.0, 50.0], [0.1, 0.3]), ([40.0, 40.0, 40.0, 70.0], [0.2, 0.1])]):
+        _run(clip, "qdot", "hopper-medium-v5", seed, ev, rates=[100.0, 100.0], eval_s=0.0,
+             agent={"alpha": 20.0, "clip_transport": True}, outside=frac)
+    _run(alpha, "qdot", "hopper-medium-v5", 0, [30.0], rates=[100.0], eval_s=0.0, alpha=20.0,
+         agent={"clip_transport": False}, outside=[0.16])
+    _run(alpha, "qdot", "hopper-medium-v5", 1, [99.0], rates=[100.0], eval_s=0.0, alpha=5.0)
+    c = S.clip_comparison(clip, alpha)
+    assert c["clip"]["final"]["mean"] == pytest.approx(60.0)
+    assert c["clip"]["final"]["stderr"] == pytest.approx(np.std([50.0, 70.0], ddof=1) / np.sqrt(2))
+    assert c["clip"]["last3"]["mean"] == pytest.approx(np.mean([np.mean([20, 30, 50]), np.mean([40, 40, 70])]))
+    assert c["clip"]["seeds"] == [0, 1] and c["clip"]["transport_outside_frac_last"] == pytest.approx(0.2)
+    assert c["no_clip"]["final"]["mean"] == 30.0 and c["no_clip"]["seeds"] == [0]
+    assert c["no_clip"]["transport_outside_frac_last"] == pytest.approx(0.16)
+    s = S.summary(S.collect(tmp_path / "runs"), alpha, tmp_path / "runs", transport=False, clip_root=clip)
+    assert s["clip_transport"] == c and s["core_hours"]["qdot (clip-transport)"] == pytest.approx(2000 / 3600, abs=0.01)
