@@ -19,7 +19,9 @@ naming the file, the key and what was expected, and exits with status 2, without
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import io
 import json
 import shlex
 import sys
@@ -31,6 +33,33 @@ from qdot.errors import DataError
 from qdot.errors import ConfigError, QdotError, require
 
 USAGE = __doc__.split("\n\n")[1]
+
+
+def _tyro_message(text: str) -> str:
+    """The message of a tyro usage error: tyro prints a box (a title, a rule, the message, then help
+    text); the message is its first line after the title."""
+    lines = [ln.strip(" │╭╮╰╯─-\t") for ln in text.splitlines()]
+    lines = [ln for ln in lines if ln]
+    return lines[1] if len(lines) > 1 else (lines[0] if lines else "invalid arguments")
+
+
+def _cli(cls, args: list[str], prog: str, **kw):
+    """``tyro.cli``, with a usage error (an unknown option, a value of the wrong type, a missing value)
+    raised as one :class:`ConfigError` line like every other refusal, instead of tyro's multi-line box.
+    ``--help`` is left to tyro."""
+    if any(a in ("-h", "--help") for a in args):
+        return tyro.cli(cls, args=args, prog=prog, **kw)
+    buf = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(buf):
+            out = tyro.cli(cls, args=args, prog=prog, **kw)
+    except SystemExit as err:
+        if err.code in (0, None):
+            sys.stderr.write(buf.getvalue())
+            raise
+        raise ConfigError(f"{prog}: {_tyro_message(buf.getvalue())} (see {prog} --help)") from None
+    sys.stderr.write(buf.getvalue())
+    return out
 
 
 def _peek(argv: list[str], *names: str) -> dict:
@@ -57,19 +86,15 @@ def _guess_domain(dataset: str, data_dir: Optional[str], env_id: Optional[str] =
     return registry.domain_of_env(env)
 
 
-def cmd_train(argv: list[str]) -> None:
+def parse_train(argv: list[str]):
+    """Parse and validate ``qdot train`` arguments (not ``--resume``) without making anything:
+    the run and agent configs and the seeds. Raises :class:`QdotError` on any bad option."""
     from qdot import agents
-    from qdot.behaviour import make
     from qdot.training import validate
     from qdot.training.config import DEFAULT_DATASET, RunConfig
-    from qdot.training.run import preset_config, resume_run, train_seeds
+    from qdot.training.run import preset_config
 
-    command = "qdot train " + " ".join(shlex.quote(a) for a in argv)
-    peek = _peek(argv, "--resume", "--algo", "--dataset", "--data-dir", "--env-id")
-    if peek["resume"]:
-        for final in resume_run(peek["resume"], command=command):
-            _print_final(final)
-        return
+    peek = _peek(argv, "--algo", "--dataset", "--data-dir", "--env-id")
     algo = peek["algo"] or "qdot"
     if algo not in agents.ALGORITHMS:
         raise ConfigError(f"--algo {algo}: unknown algorithm (expected one of {', '.join(agents.ALGORITHMS)})")
@@ -79,16 +104,30 @@ def cmd_train(argv: list[str]) -> None:
                                                                                    peek["env_id"])
     agent_default = preset_config(algo, domain)
     args_t = dataclasses.make_dataclass("TrainArgs", [("run", RunConfig), ("agent", type(agent_default))])
-    parsed = tyro.cli(tyro.conf.OmitArgPrefixes[args_t], args=argv, prog="qdot train",
-                      default=args_t(run=RunConfig(algo=algo, dataset=dataset), agent=agent_default),
-                      description=f"Train an agent ({algo} hyperparameters shown, with the {domain} preset). "
-                                  f"`qdot train --resume DIR` continues a killed run.")
+    parsed = _cli(tyro.conf.OmitArgPrefixes[args_t], argv, "qdot train",
+                  default=args_t(run=RunConfig(algo=algo, dataset=dataset), agent=agent_default),
+                  description=f"Train an agent ({algo} hyperparameters shown, with the {domain} preset). "
+                              f"`qdot train --resume DIR` continues a killed run.")
     seeds = parsed.run.seed_list()
-    # refuse bad options before anything is made; then make a missing generated dataset (first use)
     validate.validate_run(parsed.run, seeds)
     validate.validate_agent(parsed.agent)
-    make.ensure_dataset(parsed.run.dataset, parsed.run.data_dir, progress=parsed.run.progress)
-    finals = train_seeds(parsed.run, seeds, parsed.agent, command=command, seed_layout=parsed.run.seed_layout)
+    return parsed.run, parsed.agent, seeds
+
+
+def cmd_train(argv: list[str]) -> None:
+    from qdot.behaviour import make
+    from qdot.training.run import resume_run, train_seeds
+
+    command = "qdot train " + " ".join(shlex.quote(a) for a in argv)
+    peek = _peek(argv, "--resume")
+    if peek["resume"]:
+        for final in resume_run(peek["resume"], command=command):
+            _print_final(final)
+        return
+    # refuse bad options before anything is made; then make a missing generated dataset (first use)
+    run, agent, seeds = parse_train(argv)
+    make.ensure_dataset(run.dataset, run.data_dir, progress=run.progress)
+    finals = train_seeds(run, seeds, agent, command=command, seed_layout=run.seed_layout)
     for final in finals:
         _print_final(final)
     scores = [f["normalized_score"] for f in finals if f["normalized_score"] is not None]
@@ -119,7 +158,7 @@ class EvalArgs:
 def cmd_eval(argv: list[str]) -> None:
     from qdot.training.api import evaluate_run
 
-    a = tyro.cli(EvalArgs, args=argv, prog="qdot eval")
+    a = _cli(EvalArgs, argv, "qdot eval")
     out = evaluate_run(a.workdir, a.episodes)
     score = out.get("normalized_score")
     print(json.dumps(out))
@@ -163,7 +202,7 @@ def cmd_data(argv: list[str]) -> None:
         raise DataError("usage: qdot data {make ID | info ID_OR_PATH | list}")
     sub, rest = argv[0], argv[1:]
     if sub == "make":
-        a = tyro.cli(MakeArgs, args=rest, prog="qdot data make")
+        a = _cli(MakeArgs, rest, "qdot data make")
         if a.format not in ("d4rl", "minari", "minari-arrow"):
             raise DataError(f"--format {a.format!r}: expected d4rl, minari or minari-arrow")
         if a.format == "d4rl":
@@ -172,7 +211,7 @@ def cmd_data(argv: list[str]) -> None:
             print(make.make_minari_dataset(a.dataset, a.data_dir, seed=a.seed, size=a.size, force=a.force,
                                            data_format="arrow" if a.format == "minari-arrow" else "hdf5"))
     elif sub == "info":
-        a = tyro.cli(InfoArgs, args=rest, prog="qdot data info")
+        a = _cli(InfoArgs, rest, "qdot data info")
         print(format_info(dataset_info(a.dataset, a.data_dir)))
     else:
         root = registry.data_dir(_peek(rest, "--data-dir")["data_dir"])
@@ -187,7 +226,7 @@ def cmd_data(argv: list[str]) -> None:
 
 
 def cmd_sweep(argv: list[str]) -> None:
-    from qdot.experiments.sweep import SweepConfig, run_sweep
+    from qdot.experiments.sweep import SweepConfig, run_sweep, validate_sweep
 
     # everything after a bare `--` is passed to every `qdot train` (tyro cannot take values that
     # start with a dash): qdot sweep ... -- --eval-interval 1000
@@ -195,14 +234,31 @@ def cmd_sweep(argv: list[str]) -> None:
     if "--" in argv:
         i = argv.index("--")
         argv, extra = argv[:i], argv[i + 1:]
-    cfg = tyro.cli(SweepConfig, args=argv, prog="qdot sweep")
+    cfg = _cli(SweepConfig, argv, "qdot sweep")
+    cfg.train_args = tuple(cfg.train_args) + tuple(extra)
+
+    loaded: set = set()
+
+    def check(train_argv: list[str]) -> None:
+        # every new run's arguments through qdot train's own parser and checks, and every dataset
+        # that exists read once as its runs will read it, before any run starts
+        from qdot.data import registry
+        from qdot.data.loader import load_dataset
+
+        workdir = train_argv[train_argv.index("--workdir") + 1]
+        try:
+            run, _, _ = parse_train(train_argv)
+            key = (run.dataset, run.data_dir, repr(run.preprocessing), run.env_id)
+            if key not in loaded and registry.resolve(run.dataset, run.data_dir).path.exists():
+                load_dataset(run.dataset, run.preprocessing, run.data_dir, run.env_id)
+            loaded.add(key)
+        except QdotError as err:
+            raise ConfigError(f"qdot sweep: run {workdir}: {err}") from None
+
+    validate_sweep(cfg)
     if cfg.ray_address:
         require("ray", "experiments", "qdot sweep --ray-address")
-    cfg.train_args = tuple(cfg.train_args) + tuple(extra)
-    try:
-        out = run_sweep(cfg)
-    except ValueError as err:
-        raise DataError(str(err)) from None
+    out = run_sweep(cfg, check=check)
     print(json.dumps(out))
     if out["failed"]:
         sys.exit(1)
@@ -226,7 +282,7 @@ class TableArgs:
 def cmd_table(argv: list[str]) -> None:
     from qdot.experiments.table import write_table
 
-    a = tyro.cli(TableArgs, args=argv, prog="qdot table")
+    a = _cli(TableArgs, argv, "qdot table")
     md, tex = write_table(a.runs, a.out)
     print(md.read_text())
     print(f"wrote {md} and {tex}")
@@ -252,7 +308,7 @@ class PlotArgs:
 def cmd_plot(argv: list[str]) -> None:
     from qdot.experiments import plots
 
-    a = tyro.cli(PlotArgs, args=argv, prog="qdot plot")
+    a = _cli(PlotArgs, argv, "qdot plot")
     require("matplotlib", "experiments", "qdot plot")
     out = a.out or f"results/{a.kind}.png"
     from pathlib import Path
@@ -284,7 +340,7 @@ class ExportArgs:
 def cmd_export(argv: list[str]) -> None:
     from qdot.export import export_run
 
-    a = tyro.cli(ExportArgs, args=argv, prog="qdot export")
+    a = _cli(ExportArgs, argv, "qdot export")
     print(f"wrote {export_run(a.workdir, a.format, a.out)}")
 
 
@@ -296,7 +352,7 @@ def cmd_check(argv: list[str]) -> None:
             tyro.cli(CheckConfig, args=["--help"], prog="qdot check RUN",
                      description="Certify a Q-DOT map on its dataset (convexity, Hessian, exact OT); exit 1 on failure.")
         raise DataError("usage: qdot check RUN [options] (qdot check --help)")
-    cfg = tyro.cli(CheckConfig, args=argv[1:], prog="qdot check RUN")
+    cfg = _cli(CheckConfig, argv[1:], "qdot check RUN")
     out = check_run(argv[0], cfg)
     print(format_report(out))
     if not out["passed"]:

@@ -30,6 +30,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Optional
 
+from qdot.errors import ConfigError
+from qdot.training.validate import check_int, check_seeds
 from qdot.xla import SINGLE_THREAD_XLA
 
 #: The layout measurement shipped with the package (see the module docstring).
@@ -75,17 +77,96 @@ class Job:
     status: str  # done | resume | new
 
 
+#: ``qdot train`` options the sweep sets itself for every run; a grid axis or a train argument may not.
+OWN_OPTIONS = ("algo", "dataset", "seed", "seeds", "steps", "workdir", "resume")
+LAYOUTS = ("auto", "per_core", "all_cores")
+
+
 def _values(axis: str) -> tuple[str, list[str]]:
     name, _, vals = axis.partition("=")
-    if not name or not vals:
-        raise ValueError(f"--grid {axis!r}: expected NAME=V1,V2")
-    return name.strip().replace("_", "-"), [v.strip() for v in vals.split(",")]
+    name = name.strip().lstrip("-").strip()
+    values = [v.strip() for v in vals.split(",")]
+    if not name or not vals.strip() or any(not v for v in values):
+        raise ConfigError(f"--grid {axis!r}: expected NAME=V1,V2 (a name and comma-separated values)")
+    return name.replace("_", "-"), values
+
+
+def _items(option: str, text: str) -> list[str]:
+    items = [x.strip() for x in str(text).split(",")]
+    if not any(items) or any(not x for x in items):
+        raise ConfigError(f"{option} {text!r}: expected a comma-separated list of names (found an empty one)")
+    dup = sorted({x for x in items if items.count(x) > 1})
+    if dup:
+        raise ConfigError(f"{option} {text!r}: {dup[0]} appears more than once (each writes the same run directories)")
+    return items
+
+
+def seed_list(text: str) -> list[int]:
+    try:
+        seeds = [int(x) for x in str(text).split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError(f"--seeds {text!r}: expected comma-separated integers like 0,1,2") from None
+    check_seeds(seeds, str(text))
+    return seeds
+
+
+def validate_sweep(cfg: SweepConfig) -> None:
+    """Refuse a bad sweep before any run directory is made: the algorithms, datasets, seeds, steps,
+    layout, workers, cores and grid axes. What only ``qdot train`` can judge (an option's name and
+    value, a dataset's existence) is checked per run by ``run_sweep``'s ``check``."""
+    from qdot import agents
+
+    for algo in _items("--algos", cfg.algos):
+        if algo not in agents.ALGORITHMS:
+            raise ConfigError(f"--algos {cfg.algos}: unknown algorithm {algo!r} "
+                              f"(expected some of {', '.join(agents.ALGORITHMS)})")
+    _items("--datasets", cfg.datasets)
+    seed_list(cfg.seeds)
+    check_int("steps", cfg.steps, 1)
+    if cfg.layout not in LAYOUTS:
+        raise ConfigError(f"--layout {cfg.layout}: expected one of {', '.join(LAYOUTS)}")
+    check_int("workers", cfg.workers, 1, optional=True)
+    if cfg.cores is not None:
+        if cfg.ray_address:
+            raise ConfigError("--cores: only for a local per_core sweep (not with --ray-address)")
+        try:
+            cores = [int(c) for c in _items("--cores", cfg.cores)]
+        except ValueError:
+            raise ConfigError(f"--cores {cfg.cores!r}: expected comma-separated CPU ids like 0,1") from None
+        usable = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else list(range(os.cpu_count() or 1))
+        bad = [c for c in cores if c not in usable]
+        if bad:
+            raise ConfigError(f"--cores {cfg.cores}: CPU {bad[0]} is not available here "
+                              f"(expected ids among {','.join(map(str, usable))})")
+    names = []
+    for axis in cfg.grid:
+        name, values = _values(axis)
+        if name.replace("-", "_") in OWN_OPTIONS:
+            raise ConfigError(f"--grid {axis!r}: --{name} is set by the sweep itself "
+                              f"(use --algos, --datasets, --seeds, --steps or --root)")
+        if name in names:
+            raise ConfigError(f"--grid {axis!r}: axis {name!r} appears more than once")
+        dup = sorted({v for v in values if values.count(v) > 1})
+        if dup:
+            raise ConfigError(f"--grid {axis!r}: value {dup[0]!r} appears more than once (each writes the same run directories)")
+        names.append(name)
+    for a in cfg.train_args:
+        if a.startswith("--") and a[2:].partition("=")[0].replace("-", "_") in OWN_OPTIONS:
+            raise ConfigError(f"train argument {a}: set by the sweep itself "
+                              f"(use --algos, --datasets, --seeds, --steps or --root)")
+    root = Path(cfg.root)
+    for p in [root, *root.parents]:
+        if p.exists():
+            if not p.is_dir():
+                raise ConfigError(f"--root {cfg.root}: {p} is a file (expected a folder for the run directories)")
+            break
 
 
 def jobs(cfg: SweepConfig) -> list[Job]:
     axes = [_values(a) for a in cfg.grid]
     out = []
-    for algo, dataset, seed in itertools.product(cfg.algos.split(","), cfg.datasets.split(","), cfg.seeds.split(",")):
+    seeds = [str(s) for s in seed_list(cfg.seeds)]
+    for algo, dataset, seed in itertools.product(_items("--algos", cfg.algos), _items("--datasets", cfg.datasets), seeds):
         for combo in itertools.product(*[vals for _, vals in axes]) if axes else [()]:
             hp = [(name, v) for (name, _), v in zip(axes, combo)]
             tag = "_".join(f"{n}{v}" for n, v in hp) or "default"
@@ -130,6 +211,32 @@ def command(job: Job, core: Optional[int], single_thread: bool) -> tuple[list[st
     return cmd, env
 
 
+def _mkdir(workdir: Path) -> list[Path]:
+    """Make a run directory and its missing parents; return the ones made (deepest first)."""
+    made = [p for p in [workdir, *workdir.parents] if not p.exists()]
+    workdir.mkdir(parents=True, exist_ok=True)
+    return made
+
+
+def _outcome(workdir: Path, rc: int, made: list[Path]) -> str:
+    """The sweep's log line for a finished job. A run that ``qdot train`` refused before writing
+    anything leaves no directory behind (the folders the sweep made for it are removed again), and
+    its error line is quoted here instead of in the removed ``sweep.log``."""
+    if rc == 0:
+        return f"ok: {workdir}"
+    log_file = workdir / "sweep.log"
+    last = [ln for ln in log_file.read_text(errors="replace").splitlines() if ln.strip()] if log_file.exists() else []
+    msg = f"FAILED ({rc}): {workdir}" + (f": {last[-1].strip()}" if last else "")
+    if made and [p.name for p in workdir.iterdir()] == ["sweep.log"]:
+        log_file.unlink()
+        for p in made:  # deepest first; stop at a folder another run has written into meanwhile
+            try:
+                p.rmdir()
+            except OSError:
+                break
+    return msg
+
+
 def _run_local(todo: list[Job], layout: str, workers: Optional[int], log, cores: Optional[str] = None) -> list[int]:
     ids = [int(c) for c in cores.split(",")] if cores else list(range(os.cpu_count() or 1))
     n = workers or (len(ids) if layout == "per_core" else 1)
@@ -139,10 +246,10 @@ def _run_local(todo: list[Job], layout: str, workers: Optional[int], log, cores:
         slot = free.pop(0)
         try:
             cmd, env = command(job, ids[slot % len(ids)] if layout == "per_core" else None, layout == "per_core")
-            job.workdir.mkdir(parents=True, exist_ok=True)
+            made = _mkdir(job.workdir)
             with open(job.workdir / "sweep.log", "a") as f:
                 rc = subprocess.run(cmd, env=env, stdout=f, stderr=subprocess.STDOUT).returncode
-            log(f"{'ok' if rc == 0 else f'FAILED ({rc})'}: {job.workdir}")
+            log(_outcome(job.workdir, rc, made))
             return rc
         finally:
             free.append(slot)
@@ -161,19 +268,29 @@ def _run_ray(todo: list[Job], address: str, log) -> list[int]:
 
     @ray.remote(num_cpus=1)
     def run_job(cmd, env, workdir):
-        Path(workdir).mkdir(parents=True, exist_ok=True)
+        made = _mkdir(Path(workdir))
         with open(Path(workdir) / "sweep.log", "a") as f:
-            return subprocess.run(cmd, env=env, stdout=f, stderr=subprocess.STDOUT).returncode
+            rc = subprocess.run(cmd, env=env, stdout=f, stderr=subprocess.STDOUT).returncode
+        return rc, _outcome(Path(workdir), rc, made)
 
     refs = [run_job.remote(*command(j, None, True), str(j.workdir)) for j in todo]
-    codes = ray.get(refs)
-    for j, rc in zip(todo, codes):
-        log(f"{'ok' if rc == 0 else f'FAILED ({rc})'}: {j.workdir}")
+    codes = []
+    for rc, line in ray.get(refs):
+        log(line)
+        codes.append(rc)
     return codes
 
 
-def run_sweep(cfg: SweepConfig, log=print) -> dict:
+def run_sweep(cfg: SweepConfig, log=print, check=None) -> dict:
+    """Run the sweep's unfinished points. ``check(argv)``, when given, is called on every new run's
+    ``qdot train`` arguments before anything runs, and raises to refuse the whole sweep (``qdot
+    sweep`` passes the train parser, so a bad grid value or train argument is refused up front)."""
+    validate_sweep(cfg)
     all_jobs = jobs(cfg)
+    if check is not None:
+        for j in all_jobs:
+            if j.status == "new":
+                check(j.argv[1:])
     todo = [j for j in all_jobs if j.status != "done"]
     layout = pick_layout(cfg.layout, os.cpu_count() or 1)
     log(f"{len(all_jobs)} runs: {sum(j.status == 'done' for j in all_jobs)} done, "

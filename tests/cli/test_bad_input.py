@@ -3,8 +3,10 @@
 traceback, and no run directory left behind.
 
 All cases run in one subprocess (``cli_driver.py`` runs the installed console script once per case,
-so jax is imported once); the cases that need a process of their own (tyro's usage errors, a missing
-optional package, a run that trains) start the ``qdot`` executable itself."""
+so jax is imported once); the cases that need a process of their own (a missing optional package, a
+run that trains) start the ``qdot`` executable itself. tyro's usage errors (an unknown option, a
+value of the wrong type) are one ``qdot: error:`` line too, and so are bad ``qdot sweep`` arguments,
+refused before any run directory is made."""
 
 import json
 import os
@@ -207,6 +209,39 @@ def _corpus(tmp: Path) -> dict:
     cases["eval_truncated_checkpoint"] = ("checkpoint", ["eval", str(trunc)],
                                           [str(trunc / "checkpoint.msgpack"), "truncated"], [])
     cases["eval_cmd_episodes_0"] = ("checkpoint", ["eval", str(run), "--episodes", "0"], ["--episodes 0"], [])
+    # -- tyro's usage errors: one line too (a box of several lines before) --
+    arg_case("usage", "steps_not_a_number", ["--steps", "abc"], ["qdot train", "--steps", "abc"])
+    arg_case("usage", "unknown_option", ["--no-such-option", "1"], ["qdot train", "--no-such-option"])
+    arg_case("usage", "alpha_for_iql", ["--alpha", "5"], ["qdot train", "--alpha"])
+    cases["eval_episodes_not_a_number"] = ("usage", ["eval", str(tmp / "run"), "--episodes", "x"],
+                                           ["qdot eval", "--episodes"], [])
+
+    # -- sweeps: refused before any run directory is made (accepted, or one failure per run, before) --
+    def sweep_case(name, extra, needles, dataset=ok, root=None):
+        r = root or tmp / f"sweep-{name}"
+        cases[name] = ("sweep", ["sweep", "--algos", "qdot", "--datasets", str(dataset), "--seeds", "0", "--steps",
+                                 "10", "--root", str(r), *extra], needles, [r])
+
+    sweep_case("sweep_seeds_not_int", ["--seeds", "a"], ["--seeds 'a'", "integers"])
+    sweep_case("sweep_seeds_duplicate", ["--seeds", "1,1"], ["--seeds 1,1", "more than once"])
+    sweep_case("sweep_steps_0", ["--steps", "0"], ["--steps 0", "integer >= 1"])
+    sweep_case("sweep_unknown_algo", ["--algos", "nope"], ["--algos nope", "unknown algorithm"])
+    sweep_case("sweep_bad_layout", ["--layout", "fast"], ["--layout fast", "per_core"])
+    sweep_case("sweep_workers_0", ["--workers", "0"], ["--workers 0"])
+    sweep_case("sweep_cores_not_int", ["--cores", "x"], ["--cores 'x'", "CPU ids"])
+    sweep_case("sweep_cores_absent", ["--cores", "4096"], ["--cores 4096", "not available"])
+    sweep_case("sweep_grid_no_values", ["--grid", "alpha"], ["--grid 'alpha'", "NAME=V1,V2"])
+    sweep_case("sweep_grid_sets_seed", ["--grid", "seed=1,2"], ["--grid 'seed=1,2'", "set by the sweep"])
+    sweep_case("sweep_grid_bad_value", ["--grid", "alpha=-1"], ["--alpha -1", ">= 0"])
+    sweep_case("sweep_grid_not_a_number", ["--grid", "beta=abc"], ["--beta", "abc"])
+    sweep_case("sweep_grid_unknown_option", ["--grid", "alphaa=1"], ["--alphaa"])
+    sweep_case("sweep_train_arg_unknown", ["--", "--no-such-option"], ["--no-such-option"])
+    sweep_case("sweep_train_arg_workdir", ["--", "--workdir", str(tmp)], ["--workdir", "set by the sweep"])
+    sweep_case("sweep_unknown_dataset", [], ["no-such-dataset-v9", "not a known dataset"], dataset="no-such-dataset-v9")
+    bad_file = tmp / "sweep-not-hdf5.hdf5"
+    bad_file.write_text("not hdf5")
+    sweep_case("sweep_unreadable_dataset", [], [str(bad_file), "not a readable HDF5 file"], dataset=bad_file)
+    sweep_case("sweep_root_under_file", [], ["--root", str(afile), "is a file"], root=afile / "sweep")
     # -- optional packages --
     cases["plot_without_matplotlib"] = ("extras", ["plot", "curves", str(run)], ["matplotlib", "qdot[experiments]"],
                                         [])
@@ -243,7 +278,8 @@ def _assert_refused(name, result, needles, absent):
         assert not Path(p).exists(), (name, f"{p} was created")
 
 
-CLASSES = ["dtype", "flags", "actions", "damaged", "shape", "values", "options", "rundir", "checkpoint", "extras"]
+CLASSES = ["dtype", "flags", "actions", "damaged", "shape", "values", "options", "usage", "rundir", "checkpoint",
+           "sweep", "extras"]
 
 
 @pytest.mark.slow
@@ -277,7 +313,8 @@ def test_tyro_usage_errors_have_no_traceback(tmp_path):
     write_d4rl(ok, n=100)
     proc = _qdot(_train(ok, tmp_path / "w", "--steps", "abc"), tmp_path)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr + proc.stdout
-    assert "--steps" in proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("qdot: error: qdot train: Error parsing --steps"), proc.stderr
     assert not (tmp_path / "w").exists()
 
 
