@@ -202,7 +202,11 @@ def cmd_data(argv: list[str]) -> None:
         raise DataError("usage: qdot data {make ID | info ID_OR_PATH | list}")
     sub, rest = argv[0], argv[1:]
     if sub == "make":
+        from qdot.training.validate import MAX_SEED, check_int
+
         a = _cli(MakeArgs, rest, "qdot data make")
+        check_int("size", a.size, 2, optional=True)  # s' comes from the next row: at least 2 rows
+        check_int("seed", a.seed, 0, MAX_SEED)
         if a.format not in ("d4rl", "minari", "minari-arrow"):
             raise DataError(f"--format {a.format!r}: expected d4rl, minari or minari-arrow")
         if a.format == "d4rl":
@@ -282,7 +286,11 @@ class TableArgs:
 def cmd_table(argv: list[str]) -> None:
     from qdot.experiments.table import write_table
 
+    from qdot.training.validate import check_int
+
     a = _cli(TableArgs, argv, "qdot table")
+    check_int("reps", a.reps, 1)
+    check_int("bootstrap_seed", a.bootstrap_seed, 0, 2**32 - 1)  # numpy's legacy seed range
     md, tex = write_table(a.runs, a.out)
     print(md.read_text())
     print(f"wrote {md} and {tex}")
@@ -310,10 +318,7 @@ def cmd_plot(argv: list[str]) -> None:
 
     a = _cli(PlotArgs, argv, "qdot plot")
     require("matplotlib", "experiments", "qdot plot")
-    out = a.out or f"results/{a.kind}.png"
-    from pathlib import Path
-
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    out = a.out or f"results/{a.kind}.png"  # its folder is made when the figure is written
     if a.kind == "transport":
         path = plots.plot_transport(a.runs, out)
     elif a.kind == "alpha":
@@ -363,9 +368,15 @@ def main(argv: Optional[list[str]] = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     commands = {"train": cmd_train, "eval": cmd_eval, "data": cmd_data, "sweep": cmd_sweep,
                 "table": cmd_table, "plot": cmd_plot, "export": cmd_export, "check": cmd_check}
-    if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
+    if argv and argv[0] in ("-h", "--help"):
         print(USAGE)
-        sys.exit(0 if argv and argv[0] in ("-h", "--help") else 2)
+        sys.exit(0)
+    if not argv or argv[0] not in commands:
+        print(USAGE)
+        got = f"unknown command {argv[0]!r}" if argv else "no command given"
+        print(f"qdot: error: {got} (expected one of {', '.join(commands)}; qdot --help shows the usage)",
+              file=sys.stderr)
+        sys.exit(2)
     try:
         commands[argv[0]](argv[1:])
     except QdotError as err:

@@ -13,12 +13,20 @@ from pathlib import Path
 
 import numpy as np
 
+from qdot.errors import DataError
 from qdot.experiments.runs import find_runs, mean_stderr
 
 #: Rows of T(s, a) computed per call when mapping a whole dataset.
 TRANSPORT_BATCH = 8192
 #: Panel order of the dataset kinds within an environment (the paper's table order); others follow.
 KIND_ORDER = ("random", "medium", "medium-replay", "medium-expert", "expert")
+
+
+def _require(groups, paths, what: str) -> None:
+    """Refuse to draw an empty figure: the paths hold no run the figure can use."""
+    if not groups:
+        shown = ", ".join(map(str, [paths] if isinstance(paths, (str, Path)) else paths))
+        raise DataError(f"{shown}: {what} found (nothing to plot)")
 
 
 def dataset_order(dataset_id: str) -> tuple:
@@ -68,6 +76,7 @@ def transport_points(run_dir, max_trajectories: int | None = None):
 
 def _save(plt, fig, out) -> Path:
     fig.tight_layout()
+    Path(out).parent.mkdir(parents=True, exist_ok=True)  # only once there is a figure to write
     fig.savefig(out, dpi=120)
     plt.close(fig)
     return Path(out)
@@ -102,6 +111,7 @@ def plot_alpha(paths, out) -> Path:
     for r in find_runs(paths):
         if r.algo == "qdot" and r.final.get("normalized_score") is not None:
             groups[r.dataset][float(r.config["agent"]["alpha"])].append(r.final["normalized_score"])
+    _require(groups, paths, "no finished Q-DOT runs with a normalised score")
     plt = _plt()
     fig, ax = plt.subplots(figsize=(5, 4))
     for dataset, by_alpha in sorted(groups.items()):
@@ -119,6 +129,7 @@ def plot_curves(paths, out) -> Path:
     for r in find_runs(paths):
         if r.evaluations and r.evaluations[0].get("normalized_score") is not None:
             groups[r.dataset][r.algo].append({e["step"]: e["normalized_score"] for e in r.evaluations})
+    _require(groups, paths, "no finished runs with normalised-score evaluations")
     plt = _plt()
     fig, axes = _grid(plt, max(len(groups), 1), 4.5, 3.4)
     from qdot.experiments.table import ALGO_NAMES, ALGO_ORDER

@@ -242,6 +242,19 @@ def _corpus(tmp: Path) -> dict:
     bad_file.write_text("not hdf5")
     sweep_case("sweep_unreadable_dataset", [], [str(bad_file), "not a readable HDF5 file"], dataset=bad_file)
     sweep_case("sweep_root_under_file", [], ["--root", str(afile), "is a file"], root=afile / "sweep")
+    # -- the other commands (an empty figure, a silently ignored --size 0, a traceback, before) --
+    cases["plot_curves_no_runs"] = ("commands", ["plot", "curves", str(tmp / "nowhere"), "--out",
+                                                 str(tmp / "figs" / "c.png")], ["nowhere", "nothing to plot"],
+                                    [tmp / "figs"])
+    cases["plot_alpha_no_qdot_runs"] = ("commands", ["plot", "alpha", str(notrun), "--out", str(tmp / "figs" / "a.png")],
+                                        ["not-a-run", "Q-DOT"], [tmp / "figs"])
+    cases["data_make_size_0"] = ("commands", ["data", "make", "hopper-random-v5", "--size", "0", "--data-dir",
+                                              str(tmp / "made")], ["--size 0", ">= 2"], [tmp / "made"])
+    cases["data_make_seed_negative"] = ("commands", ["data", "make", "hopper-random-v5", "--seed=-1", "--data-dir",
+                                                     str(tmp / "made")], ["--seed -1"], [tmp / "made"])
+    cases["table_reps_0"] = ("commands", ["table", str(run), "--reps", "0", "--out", str(tmp / "tab" / "t")],
+                             ["--reps 0"], [tmp / "tab"])
+    cases["unknown_command"] = ("commands", ["tarin", "--steps", "10"], ["unknown command 'tarin'", "train"], [])
     # -- optional packages --
     cases["plot_without_matplotlib"] = ("extras", ["plot", "curves", str(run)], ["matplotlib", "qdot[experiments]"],
                                         [])
@@ -279,7 +292,7 @@ def _assert_refused(name, result, needles, absent):
 
 
 CLASSES = ["dtype", "flags", "actions", "damaged", "shape", "values", "options", "usage", "rundir", "checkpoint",
-           "sweep", "extras"]
+           "sweep", "commands", "extras"]
 
 
 @pytest.mark.slow
