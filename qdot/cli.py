@@ -36,11 +36,18 @@ USAGE = __doc__.split("\n\n")[1]
 
 
 def _tyro_message(text: str) -> str:
-    """The message of a tyro usage error: tyro prints a box (a title, a rule, the message, then help
-    text); the message is its first line after the title."""
-    lines = [ln.strip(" │╭╮╰╯─-\t") for ln in text.splitlines()]
-    lines = [ln for ln in lines if ln]
-    return lines[1] if len(lines) > 1 else (lines[0] if lines else "invalid arguments")
+    """The message of a tyro usage error. tyro prints a box: a title, the message (wrapped over one
+    or more lines), a rule, then help text; the message is the lines between the title and the rule."""
+    rows = [ln.strip().strip("│").strip() for ln in text.splitlines()]
+    rows = [r for r in rows if r]
+    body: list[str] = []
+    for r in rows[1:]:
+        if set(r) <= set("─-╰╯╭╮ "):  # a rule (or the box's bottom edge)
+            if body:
+                break
+            continue
+        body.append(r)
+    return " ".join(body) or (rows[0].strip("╭╮─- ") if rows else "invalid arguments")
 
 
 def _cli(cls, args: list[str], prog: str, **kw):

@@ -213,6 +213,8 @@ def _corpus(tmp: Path) -> dict:
     arg_case("usage", "steps_not_a_number", ["--steps", "abc"], ["qdot train", "--steps", "abc"])
     arg_case("usage", "unknown_option", ["--no-such-option", "1"], ["qdot train", "--no-such-option"])
     arg_case("usage", "alpha_for_iql", ["--alpha", "5"], ["qdot train", "--alpha"])
+    arg_case("usage", "invalid_choice", ["--reward-transform", "bogus"],
+             ["--reward-transform", "'bogus'", "Expected one of", "locomotion"])
     cases["eval_episodes_not_a_number"] = ("usage", ["eval", str(tmp / "run"), "--episodes", "x"],
                                            ["qdot eval", "--episodes"], [])
 
