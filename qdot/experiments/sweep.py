@@ -3,7 +3,9 @@
 Each grid point is one run directory ``<root>/<algo>/<dataset>/<hp>/s<seed>`` trained by the
 ordinary ``qdot train`` command in its own process. A finished point (``final.json``) is skipped,
 an unfinished one (``checkpoint.msgpack``) is resumed with ``--resume``, so a sweep can be
-stopped and restarted at any time.
+stopped and restarted at any time. A point whose run directory another process is training (its
+lock is held, :class:`qdot.training.rundir.RunLock`) is skipped too, so two sweeps over the same
+grid share it instead of training a point twice.
 
 Layouts: ``per_core`` runs one single-threaded XLA process per core (each pinned with taskset);
 ``all_cores`` runs one process at a time with XLA's own threading. ``auto`` picks the one measured
@@ -31,6 +33,7 @@ from pathlib import Path
 from typing import Optional
 
 from qdot.errors import ConfigError
+from qdot.training.rundir import is_locked
 from qdot.training.validate import check_int, check_seeds
 from qdot.xla import SINGLE_THREAD_XLA
 
@@ -74,7 +77,8 @@ class SweepConfig:
 class Job:
     workdir: Path
     argv: list[str]
-    status: str  # done | resume | new
+    status: str  # done | running (locked by another process) | resume | new
+    fresh_argv: list[str] = dataclasses.field(default_factory=list)  # the command of a fresh run
 
 
 #: ``qdot train`` options the sweep sets itself for every run; a grid axis or a train argument may not.
@@ -171,17 +175,29 @@ def jobs(cfg: SweepConfig) -> list[Job]:
             hp = [(name, v) for (name, _), v in zip(axes, combo)]
             tag = "_".join(f"{n}{v}" for n, v in hp) or "default"
             workdir = Path(cfg.root) / algo / dataset.replace("/", "_") / tag / f"s{seed}"
-            if (workdir / "final.json").exists():
-                out.append(Job(workdir, [], "done"))
-            elif (workdir / "checkpoint.msgpack").exists():
-                out.append(Job(workdir, ["train", "--resume", str(workdir)], "resume"))
-            else:
-                argv = ["train", "--algo", algo, "--dataset", dataset, "--seed", seed, "--steps", str(cfg.steps),
-                        "--workdir", str(workdir), "--no-progress", *cfg.train_args]
-                for n, v in hp:
-                    argv += [f"--{n}", v]
-                out.append(Job(workdir, argv, "new"))
+            argv = ["train", "--algo", algo, "--dataset", dataset, "--seed", seed, "--steps", str(cfg.steps),
+                    "--workdir", str(workdir), "--no-progress", *cfg.train_args]
+            for n, v in hp:
+                argv += [f"--{n}", v]
+            out.append(_job(workdir, argv))
     return out
+
+
+def _job(workdir: Path, fresh_argv: list[str]) -> Job:
+    """The point's state on disk now, and the command that continues it."""
+    if (workdir / "final.json").exists():
+        return Job(workdir, [], "done", fresh_argv)
+    if is_locked(workdir):  # another process (another sweep) is training it now
+        return Job(workdir, [], "running", fresh_argv)
+    if (workdir / "checkpoint.msgpack").exists():
+        return Job(workdir, ["train", "--resume", str(workdir)], "resume", fresh_argv)
+    return Job(workdir, fresh_argv, "new", fresh_argv)
+
+
+def refresh(job: Job) -> Job:
+    """Look at the point again just before running it: another sweep may have finished it, be
+    training it, or have left a checkpoint to resume since this sweep listed its points."""
+    return _job(job.workdir, job.fresh_argv)
 
 
 def pick_layout(requested: str, cpus: int, benchmark: Path = LAYOUT_MEASUREMENT) -> str:
@@ -218,12 +234,15 @@ def _mkdir(workdir: Path) -> list[Path]:
     return made
 
 
-def _outcome(workdir: Path, rc: int, made: list[Path]) -> str:
-    """The sweep's log line for a finished job. A run that ``qdot train`` refused before writing
-    anything leaves no directory behind (the folders the sweep made for it are removed again), and
-    its error line is quoted here instead of in the removed ``sweep.log``."""
+def _outcome(workdir: Path, rc: int, made: list[Path]) -> tuple[int, str]:
+    """The sweep's exit code and log line for a finished job. A run that ``qdot train`` refused
+    before writing anything leaves no directory behind (the folders the sweep made for it are
+    removed again), and its error line is quoted here instead of in the removed ``sweep.log``. A
+    run refused because another process took its lock first is skipped, not failed."""
     if rc == 0:
-        return f"ok: {workdir}"
+        return 0, f"ok: {workdir}"
+    if is_locked(workdir):
+        return 0, f"skipped (being trained by another process): {workdir}"
     log_file = workdir / "sweep.log"
     last = [ln for ln in log_file.read_text(errors="replace").splitlines() if ln.strip()] if log_file.exists() else []
     msg = f"FAILED ({rc}): {workdir}" + (f": {last[-1].strip()}" if last else "")
@@ -234,7 +253,21 @@ def _outcome(workdir: Path, rc: int, made: list[Path]) -> str:
                 p.rmdir()
             except OSError:
                 break
-    return msg
+    return rc, msg
+
+
+def execute(job: Job, core: Optional[int], single_thread: bool) -> tuple[int, str]:
+    """Run one point as its own ``qdot train`` process (output appended to its ``sweep.log``), after
+    looking at it again (:func:`refresh`); returns the exit code and the sweep's log line."""
+    job = refresh(job)
+    if job.status in ("done", "running"):
+        who = "finished" if job.status == "done" else "being trained"
+        return 0, f"skipped ({who} by another process): {job.workdir}"
+    cmd, env = command(job, core, single_thread)
+    made = _mkdir(job.workdir)
+    with open(job.workdir / "sweep.log", "a") as f:
+        rc = subprocess.run(cmd, env=env, stdout=f, stderr=subprocess.STDOUT).returncode
+    return _outcome(job.workdir, rc, made)
 
 
 def _run_local(todo: list[Job], layout: str, workers: Optional[int], log, cores: Optional[str] = None) -> list[int]:
@@ -245,11 +278,8 @@ def _run_local(todo: list[Job], layout: str, workers: Optional[int], log, cores:
     def one(job: Job) -> int:
         slot = free.pop(0)
         try:
-            cmd, env = command(job, ids[slot % len(ids)] if layout == "per_core" else None, layout == "per_core")
-            made = _mkdir(job.workdir)
-            with open(job.workdir / "sweep.log", "a") as f:
-                rc = subprocess.run(cmd, env=env, stdout=f, stderr=subprocess.STDOUT).returncode
-            log(_outcome(job.workdir, rc, made))
+            rc, line = execute(job, ids[slot % len(ids)] if layout == "per_core" else None, layout == "per_core")
+            log(line)
             return rc
         finally:
             free.append(slot)
@@ -265,43 +295,12 @@ def _run_ray(todo: list[Job], address: str, log) -> list[int]:
 
     ray.init(address=None if address == "local" else address, ignore_reinit_error=True,
              include_dashboard=False, log_to_driver=False)
-
-    @ray.remote(num_cpus=1)
-    def run_job(cmd, env, workdir):
-        made = _mkdir(Path(workdir))
-        with open(Path(workdir) / "sweep.log", "a") as f:
-            rc = subprocess.run(cmd, env=env, stdout=f, stderr=subprocess.STDOUT).returncode
-        return rc, _outcome(Path(workdir), rc, made)
-
-    refs = [run_job.remote(*command(j, None, True), str(j.workdir)) for j in todo]
+    run_job = ray.remote(num_cpus=1)(lambda job: execute(job, None, True))
     codes = []
-    for rc, line in ray.get(refs):
+    for rc, line in ray.get([run_job.remote(j) for j in todo]):
         log(line)
         codes.append(rc)
     return codes
-
-
-def run_sweep(cfg: SweepConfig, log=print, check=None) -> dict:
-    """Run the sweep's unfinished points. ``check(argv)``, when given, is called on every new run's
-    ``qdot train`` arguments before anything runs, and raises to refuse the whole sweep (``qdot
-    sweep`` passes the train parser, so a bad grid value or train argument is refused up front)."""
-    validate_sweep(cfg)
-    all_jobs = jobs(cfg)
-    if check is not None:
-        for j in all_jobs:
-            if j.status == "new":
-                check(j.argv[1:])
-    todo = [j for j in all_jobs if j.status != "done"]
-    layout = pick_layout(cfg.layout, os.cpu_count() or 1)
-    log(f"{len(all_jobs)} runs: {sum(j.status == 'done' for j in all_jobs)} done, "
-        f"{sum(j.status == 'resume' for j in all_jobs)} to resume, {sum(j.status == 'new' for j in all_jobs)} new; "
-        f"{'ray ' + cfg.ray_address if cfg.ray_address else 'layout ' + layout}")
-    if cfg.dry_run:
-        for j in todo:
-            log(" ".join(command(j, None, False)[0]))
-        return {"jobs": len(all_jobs), "ran": 0, "failed": 0}
-    codes = _run_ray(todo, cfg.ray_address, log) if cfg.ray_address else _run_local(todo, layout, cfg.workers, log, cfg.cores)
-    return {"jobs": len(all_jobs), "ran": len(todo), "failed": sum(c != 0 for c in codes), "layout": layout}
 
 
 def write_layout_measurement(benchmark, out: Path = LAYOUT_MEASUREMENT) -> Path:

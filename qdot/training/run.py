@@ -9,6 +9,7 @@ fixed, so a resumed run ends with exactly the parameters and scores of an uninte
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
 from pathlib import Path
@@ -24,7 +25,7 @@ from qdot.training import checkpoint, evaluation, finite, loggers, loop, validat
 from qdot.training.config import RunConfig
 from qdot.training.progress import TrainingProgress
 from qdot.training.provenance import provenance
-from qdot.training.rundir import RunDir
+from qdot.training.rundir import RunDir, RunLock
 
 #: Offset folded into the seed for the minibatch-sampling key (separate from init keys).
 SAMPLING_KEY_SALT = 1
@@ -147,6 +148,14 @@ def train_seeds(run: RunConfig, seeds: list[int], agent_config=None, resume: boo
     transitions = training_transitions(algo, agent_config, dataset)
     fresh = [_make_run_state(r, agent_config, dataset, transitions) for r in runs]
     workdirs = [_prepare_workdir(r, agent_config, dataset, resume, command) for r in runs]
+    with contextlib.ExitStack() as held:
+        for w in workdirs:  # refuse a run directory another process is training, before touching its files
+            held.enter_context(RunLock(w))
+        return _train_locked(run, runs, workdirs, algo, dataset, transitions, fresh, resume, command, seed_layout)
+
+
+def _train_locked(run, runs, workdirs, algo, dataset, transitions, fresh, resume, command, seed_layout) -> list[dict]:
+    """The training loop of :func:`train_seeds`, while this process holds every run directory's lock."""
     states = [checkpoint.load(w, state) if resume and checkpoint.exists(w) else state
               for w, state in zip(workdirs, fresh)]
     steps_at = sorted({int(st["step"]) for st in states})

@@ -8,7 +8,10 @@ A run directory holds
 * ``evaluations.jsonl``  one line per evaluation: returns of every episode, mean, normalised score;
 * ``checkpoint.msgpack`` agent, sampling key and step, written atomically after every evaluation
                          (:mod:`qdot.training.checkpoint`);
-* ``final.json``         the summary of the finished run.
+* ``final.json``         the summary of the finished run;
+* ``.lock``              held (``flock``) by the process training the run, so that a second
+                         ``qdot train`` (or a second sweep) on the same directory is refused instead
+                         of truncating the first one's logs (:class:`RunLock`).
 
 Training writes it, :mod:`qdot.training.api` loads it, and the experiments (tables, figures) read
 only run directories, all through :class:`RunDir`.
@@ -28,6 +31,65 @@ from qdot.training.checkpoint import CHECKPOINT_NAME
 from qdot.training.config import RunConfig
 
 CONFIG, METRICS, EVALUATIONS, FINAL = "config.json", "metrics.jsonl", "evaluations.jsonl", "final.json"
+LOCK = ".lock"
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: no locking
+    fcntl = None
+
+
+class RunLock:
+    """An exclusive, non-blocking advisory lock on a run directory's ``.lock`` file, held while one
+    process trains the run. The kernel drops it when the process ends, however it ends (a killed run
+    leaves no stale lock). The file stays, holding the last holder's pid."""
+
+    def __init__(self, path):
+        self.path = Path(path) / LOCK
+        self._fd = None
+
+    def acquire(self) -> "RunLock":
+        if fcntl is None:
+            return self
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.read(fd, 64).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise DataError(f"{self.path.parent}: another process (pid {holder}) is training this run "
+                            f"directory; wait for it to finish or stop it, then `qdot train --resume "
+                            f"{self.path.parent}`") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor drops the flock
+            self._fd = None
+
+    def __enter__(self):
+        return self.acquire()
+
+    def __exit__(self, *exc):
+        self.release()
+
+
+def is_locked(path) -> bool:
+    """Whether some process holds the run directory's lock now (it is training the run)."""
+    lock_file = Path(path) / LOCK
+    if fcntl is None or not lock_file.exists():
+        return False
+    fd = os.open(lock_file, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        return False
+    except OSError:
+        return True
+    finally:
+        os.close(fd)
 
 
 def read_jsonl(path) -> list[dict]:

@@ -174,3 +174,39 @@ def test_seeds_in_one_program_match_single_seed_runs(hopper_random, tmp_path, la
             for x, y in pairs:
                 np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-3, atol=1e-4)
             assert [e["step"] for e in one.evaluations] == [e["step"] for e in many.evaluations]
+
+
+def test_a_run_being_trained_is_refused_to_a_second_process(hopper_random, tmp_path, capsys):
+    """While one process holds a run directory's lock, a second `qdot train --resume` is refused
+    before it touches the files (it would truncate the first one's logs), and a sweep skips the
+    point; once the holder is gone (killed, here), the run resumes and finishes."""
+    from qdot.experiments import sweep
+    from qdot.training.rundir import is_locked
+
+    run = tmp_path / "r"
+    main(["train", "--algo", "iql", "--dataset", str(hopper_random), "--steps", "200", "--eval-interval", "100",
+          "--eval-episodes", "1", "--steps-per-call", "100", "--workdir", str(run), "--no-progress", *SMALL_NETS])
+    (run / "final.json").unlink()
+    lines = (run / "metrics.jsonl").read_text().splitlines()
+    (run / "metrics.jsonl").write_text("\n".join(lines[:1]) + "\n")  # as if killed after step 100
+    holder = subprocess.Popen([sys.executable, "-c", "import sys; from qdot.training.rundir import RunLock; "
+                               f"RunLock({str(run)!r}).acquire(); print('held', flush=True); sys.stdin.read()"],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        assert is_locked(run)
+        before = {p.name: p.read_bytes() for p in run.iterdir()}
+        with pytest.raises(SystemExit) as exc:
+            main(["train", "--resume", str(run)])
+        err = capsys.readouterr().err
+        assert exc.value.code == 2 and f"another process (pid {holder.pid})" in err and str(run) in err
+        assert {p.name: p.read_bytes() for p in run.iterdir()} == before  # nothing touched
+        job = sweep._job(run, ["train"])
+        assert job.status == "running"
+        assert sweep.execute(job, None, False) == (0, f"skipped (being trained by another process): {run}")
+    finally:
+        holder.kill()
+        holder.wait()
+    assert not is_locked(run) and sweep._job(run, ["train"]).status == "resume"
+    main(["train", "--resume", str(run)])
+    assert json.loads((run / "final.json").read_text())["steps"] == 200
