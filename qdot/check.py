@@ -168,10 +168,25 @@ def format_report(out: dict) -> str:
     return "\n".join(lines)
 
 
+def validate_check(cfg: CheckConfig) -> None:
+    """Refuse counts below 1, a bad seed, and tolerances that are negative or not finite (a NaN
+    tolerance would fail every certificate; a negative one, every honest map)."""
+    from qdot.training.validate import MAX_SEED, check_float, check_int
+
+    for name in ("states", "actions", "segments", "hessian_points"):
+        check_int(name, getattr(cfg, name), 1)
+    check_int("sample", cfg.sample, 2)
+    check_int("seed", cfg.seed, 0, MAX_SEED)
+    for name in ("convexity_tol", "hessian_tol", "ot_tol"):
+        check_float(name, getattr(cfg, name), (0.0, True, float("inf"), False))
+    check_float("max_outside_frac", cfg.max_outside_frac, (0.0, True, 1.0, True))
+
+
 def check_run(run_dir, cfg: CheckConfig = CheckConfig()) -> dict:
     """Load, certify, write <run>/check.json; returns the report."""
     import qdot
 
+    validate_check(cfg)
     out = certify(qdot.load_run(run_dir), cfg)
     (Path(run_dir) / "check.json").write_text(json.dumps(out, indent=2))
     return out

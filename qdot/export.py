@@ -107,6 +107,11 @@ def export_run(run_dir, fmt: str = "onnx", out=None) -> Path:
 
     if fmt not in FORMATS:
         raise DataError(f"--format {fmt}: unknown export format (expected one of {', '.join(FORMATS)})")
+    from qdot.errors import ConfigError
+
     run = qdot.load_run(run_dir)
     out = Path(out) if out else Path(run_dir) / f"policy.{fmt}"
-    return export_onnx(run, out) if fmt == "onnx" else export_npz(run, out)
+    try:
+        return export_onnx(run, out) if fmt == "onnx" else export_npz(run, out)
+    except OSError as err:
+        raise ConfigError(f"--out {out}: cannot be written ({type(err).__name__}: {err})") from None

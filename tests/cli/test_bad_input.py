@@ -256,6 +256,12 @@ def _corpus(tmp: Path) -> dict:
                                                      str(tmp / "made")], ["--seed -1"], [tmp / "made"])
     cases["table_reps_0"] = ("commands", ["table", str(run), "--reps", "0", "--out", str(tmp / "tab" / "t")],
                              ["--reps 0"], [tmp / "tab"])
+    cases["check_negative_tolerance"] = ("commands", ["check", str(run), "--ot-tol=-1"], ["--ot-tol -1", ">= 0"], [])
+    cases["check_nan_tolerance"] = ("commands", ["check", str(run), "--hessian-tol", "nan"], ["--hessian-tol nan"], [])
+    cases["check_outside_frac_2"] = ("commands", ["check", str(run), "--max-outside-frac", "2"],
+                                     ["--max-outside-frac 2", "[0, 1]"], [])
+    cases["export_out_under_file"] = ("commands", ["export", str(run), "--format", "npz", "--out",
+                                                   str(afile / "policy.npz")], ["--out", "cannot be written"], [])
     cases["unknown_command"] = ("commands", ["tarin", "--steps", "10"], ["unknown command 'tarin'", "train"], [])
     # -- optional packages --
     cases["plot_without_matplotlib"] = ("extras", ["plot", "curves", str(run)], ["matplotlib", "qdot[experiments]"],
