@@ -239,6 +239,57 @@ def summary(t: dict, alpha_root: Path, runs_root: Path | None = None, transport:
             "core_hours": hours}
 
 
+def claims(s: dict, metric: str = "last3") -> dict:
+    """The paper's claims, each read off the summary (``metric``: last3, the less noisy of the two
+    scores, or final). Only what the finished runs can decide is filled in.
+
+    * totals: the locomotion totals of Q-DOT, IQL and AdvW and their order (the paper: Q-DOT > IQL >
+      AdvW, 712.4 > 692.4 > 480.1);
+    * largest_gain: the dataset where Q-DOT leads IQL most (the paper: hopper-medium, +10.4);
+    * advw_medium_expert: per environment, AdvW on medium-expert against AdvW on medium and the best
+      other algorithm on medium-expert (the paper: AdvW falls below its own medium score on
+      halfcheetah and hopper, 22.6 < 48.6 and 17.6 < 61.2, not on walker2d);
+    * transport: per medium-replay dataset, whether low-return trajectories move further (negative
+      Pearson r, and the low quarter's mean distance above the high quarter's);
+    * alpha: the best alpha of the ablation (the paper uses 20)."""
+    out = {"metric": metric}
+    tot = s["locomotion_total"][metric]
+    if all(a in tot for a in ("qdot", "iql", "advw")):
+        three = {a: tot[a] for a in ("qdot", "iql", "advw")}
+        order = sorted(three, key=three.get, reverse=True)
+        out["totals"] = three | {"order": order, "paper_order": ["qdot", "iql", "advw"],
+                                 "agrees": order == ["qdot", "iql", "advw"]}
+    paper_gain = {d: PAPER["qdot"][i] - PAPER["iql"][i] for i, d in enumerate(DATASETS)}
+    if s["qdot_minus_iql"]:
+        d, g = max(((d, v[metric]) for d, v in s["qdot_minus_iql"].items()), key=lambda kv: kv[1])
+        pd = max(paper_gain, key=paper_gain.get)
+        out["largest_gain"] = {"dataset": d, "gain": g, "datasets_compared": len(s["qdot_minus_iql"]),
+                               "paper_dataset": pd, "paper_gain": round(paper_gain[pd], 1)}
+    cell = lambda d, a: s["cells"].get(f"{d}|{a}", {}).get(metric, {}).get("mean")
+    me = {}
+    for e in ENVS:
+        d_me, d_m = f"{e}-medium-expert-v5", f"{e}-medium-v5"
+        if cell(d_me, "advw") is None:
+            continue
+        others = {a: cell(d_me, a) for a in PAPER if a != "advw" and cell(d_me, a) is not None}
+        best = max(others, key=others.get) if others else None
+        me[e] = {"advw_medium_expert": cell(d_me, "advw"), "advw_medium": cell(d_m, "advw"),
+                 "below_own_medium": None if cell(d_m, "advw") is None else cell(d_me, "advw") < cell(d_m, "advw"),
+                 "best_other": best, "best_other_score": others.get(best)}
+    if me:
+        out["advw_medium_expert"] = me
+    if s["transport"]:
+        out["transport"] = {t["dataset"]: {"pearson_r": t["pearson_r"],
+                                           "low_return_moved_further": t["pearson_r"] < 0
+                                           and t["distance_low_quarter"] > t["distance_high_quarter"]}
+                            for t in s["transport"]}
+    if s["alpha"]:
+        best = max(s["alpha"], key=lambda a: s["alpha"][a][metric]["mean"])
+        out["alpha"] = {"best": best, "seeds": {a: v[metric]["seeds"] for a, v in s["alpha"].items()},
+                        "scores": {a: v[metric]["mean"] for a, v in s["alpha"].items()}}
+    return out
+
+
 def figures(runs_root: Path, alpha_root: Path, out: Path) -> list[Path]:
     """curves.png, transport.png and alpha.png from the finished runs (each skipped while empty)."""
     from qdot.experiments import plots
@@ -260,6 +311,7 @@ def main() -> None:
     (HERE / "table.md").write_text(render(t, "md") + "\n" + render_paper())
     (HERE / "table.tex").write_text(render(t, "tex"))
     s = summary(t, HERE / "alpha", clip_root=HERE / "clip")
+    s["claims"] = claims(s)
     (HERE / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
     for f in figures(HERE / "runs", HERE / "alpha", HERE):
         print(f"wrote {f}")

@@ -104,3 +104,40 @@ def test_clip_transport_comparison(tmp_path):
     assert c["no_clip"]["transport_outside_frac_last"] == pytest.approx(0.16)
     s = S.summary(S.collect(tmp_path / "runs"), alpha, tmp_path / "runs", transport=False, clip_root=clip)
     assert s["clip_transport"] == c and s["core_hours"]["qdot (clip-transport)"] == pytest.approx(2000 / 3600, abs=0.01)
+
+
+@pytest.mark.fast
+def test_claims_read_off_a_summary():
+    """Each of the paper's claims from a hand-made summary: the totals' order, the largest Q-DOT
+    gain, AdvW on medium-expert against its own medium score, transport, the best alpha."""
+    S = _module()
+    m = lambda v: {"last3": {"mean": v}, "final": {"mean": v + 1}}
+    cells = {"halfcheetah-medium-expert-v5|advw": m(20.0), "halfcheetah-medium-v5|advw": m(40.0),
+             "halfcheetah-medium-expert-v5|bc": m(30.0), "halfcheetah-medium-expert-v5|qdot": m(80.0),
+             "walker2d-medium-expert-v5|advw": m(90.0), "walker2d-medium-v5|advw": m(70.0)}
+    s = {"locomotion_total": {"last3": {"qdot": 500.0, "iql": 520.0, "advw": 300.0, "bc": 400.0}, "final": {}},
+         "qdot_minus_iql": {"hopper-medium-v5": {"last3": 3.0, "final": 9.0},
+                            "walker2d-medium-v5": {"last3": 7.5, "final": 1.0}},
+         "cells": cells,
+         "transport": [{"dataset": "hopper-medium-replay-v5", "pearson_r": -0.5, "distance_low_quarter": 0.3,
+                        "distance_high_quarter": 0.1},
+                       {"dataset": "halfcheetah-medium-replay-v5", "pearson_r": -0.2, "distance_low_quarter": 0.1,
+                        "distance_high_quarter": 0.2}],
+         "alpha": {"5.0": {"last3": {"mean": 30.0, "seeds": 3}, "final": {"mean": 40.0, "seeds": 3}},
+                   "20.0": {"last3": {"mean": 35.0, "seeds": 2}, "final": {"mean": 20.0, "seeds": 2}}}}
+    c = S.claims(s)
+    assert c["totals"]["order"] == ["iql", "qdot", "advw"] and c["totals"]["agrees"] is False
+    assert c["largest_gain"] == {"dataset": "walker2d-medium-v5", "gain": 7.5, "datasets_compared": 2,
+                                 "paper_dataset": "hopper-medium-v5", "paper_gain": 10.4}
+    hc, w = c["advw_medium_expert"]["halfcheetah"], c["advw_medium_expert"]["walker2d"]
+    assert hc["below_own_medium"] is True and hc["best_other"] == "qdot" and hc["best_other_score"] == 80.0
+    assert w["below_own_medium"] is False and w["best_other"] is None
+    assert "hopper" not in c["advw_medium_expert"]
+    assert c["transport"]["hopper-medium-replay-v5"]["low_return_moved_further"] is True
+    assert c["transport"]["halfcheetah-medium-replay-v5"]["low_return_moved_further"] is False
+    assert c["alpha"]["best"] == "20.0" and c["alpha"]["seeds"] == {"5.0": 3, "20.0": 2}
+    f = S.claims(s, "final")
+    assert f["advw_medium_expert"]["halfcheetah"]["advw_medium_expert"] == 21.0
+    assert f["largest_gain"]["dataset"] == "hopper-medium-v5" and f["alpha"]["best"] == "5.0" and "totals" not in f
+    s["locomotion_total"]["last3"].pop("advw")
+    assert "totals" not in S.claims(s)  # undecided until AdvW's column is complete
