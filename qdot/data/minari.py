@@ -155,6 +155,28 @@ def _episodes(ds, path: Path, fmt: str):
         yield ep
 
 
+def _flat_dim(space):
+    """Width of the flattened rows of ``space`` (None where gymnasium cannot say)."""
+    import gymnasium as gym
+
+    try:
+        return int(gym.spaces.flatdim(space))
+    except Exception:  # an unusual space: leave the width to the later checks
+        return None
+
+
+def _per_step(value, source: str, key: str) -> np.ndarray:
+    """A per-step array of an episode (rewards, terminations, truncations): shape (T,), or (T, 1)."""
+    arr = np.asarray(value)
+    if arr.ndim == 2 and arr.shape[1] == 1:
+        arr = arr[:, 0]
+    if arr.ndim != 1:
+        raise DataError(f"{source}: key '{key}': expected one value per step (shape (T,)), found shape {arr.shape}")
+    if arr.dtype.kind not in "biuf":
+        raise DataError(f"{source}: key '{key}': expected numbers, found dtype {arr.dtype}")
+    return arr
+
+
 def read_transitions(root: Path) -> Transitions:
     """Every episode's (s, a, r, s') with flattened observations; the last step of an episode ends
     its trajectory, terminations give mask 0 and truncations keep mask 1."""
@@ -164,20 +186,30 @@ def read_transitions(root: Path) -> Transitions:
     source = _source(path, fmt)
     obs_space, act_space = ds.observation_space, ds.action_space
     parts = {k: [] for k in ("obs", "act", "rew", "term", "next", "done")}
+    obs_dim, act_dim = _flat_dim(obs_space), _flat_dim(act_space)
     for ep in _episodes(ds, path, fmt):
         key = f"episode_{ep.id}"
+        rew, term, trunc = (_per_step(getattr(ep, name), source, f"{key}/{name}")
+                            for name in ("rewards", "terminations", "truncations"))
+        steps = len(rew)
+        if steps == 0:  # an episode without a step holds no transition
+            continue
         try:
             obs = envs.flatten_batch(obs_space, ep.observations)
-            act = envs.flatten_batch(act_space, ep.actions)
         except DataError as err:
             raise DataError(f"{source}: key '{key}/observations': {err}") from None
         except (KeyError, ValueError, IndexError) as err:
             raise DataError(f"{source}: key '{key}/observations': does not match the dataset's observation "
                             f"space {obs_space} ({_one_line(err)})") from None
-        rew = np.asarray(ep.rewards).reshape(-1)
-        term = np.asarray(ep.terminations).reshape(-1)
-        trunc = np.asarray(ep.truncations).reshape(-1)
-        steps = len(rew)
+        try:
+            act = envs.flatten_batch(act_space, ep.actions)
+        except (DataError, KeyError, ValueError, IndexError) as err:
+            raise DataError(f"{source}: key '{key}/actions': does not match the dataset's action space "
+                            f"{act_space} ({_one_line(err)})") from None
+        for name, arr, dim, space in (("observations", obs, obs_dim, obs_space), ("actions", act, act_dim, act_space)):
+            if dim is not None and arr.shape[1] != dim:
+                raise DataError(f"{source}: key '{key}/{name}': width {arr.shape[1]}, expected {dim} "
+                                f"(the dataset's {name[:-1]} space {space})")
         for name, arr in (("actions", act), ("terminations", term), ("truncations", trunc)):
             if len(arr) != steps:
                 raise DataError(f"{source}: key '{key}/{name}': expected {steps} rows like "
@@ -185,8 +217,11 @@ def read_transitions(root: Path) -> Transitions:
         if len(obs) != steps + 1:
             raise DataError(f"{source}: key '{key}/observations': expected {steps + 1} rows "
                             f"(T+1 for T={steps} steps), found {len(obs)}")
-        if steps == 0:
-            continue
+        for name, arr in (("terminations", term), ("truncations", trunc)):
+            bad = np.flatnonzero((arr != 0) & (arr != 1))
+            if len(bad):
+                raise DataError(f"{source}: key '{key}/{name}': expected 0/1 flags, found {arr[bad[0]].item()!r} at "
+                                f"row {bad[0]} ({len(bad)} rows)")
         check_finite({f"{key}/observations": obs, f"{key}/actions": act, f"{key}/rewards": rew}, source)
         done = term.astype(np.float32).copy()
         done[-1] = 1.0

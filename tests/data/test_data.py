@@ -205,3 +205,40 @@ def test_bad_input_from_the_installed_command(tmp_path):
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert f"{tmp_path / 'absent.hdf5'}: file not found" in proc.stderr
+
+
+def _minari_with(tmp_path, **replace):
+    root = tmp_path / "m"
+    write_minari(root)
+    with h5py.File(root / "data" / "main_data.hdf5", "r+") as f:
+        for key, value in replace.items():
+            key = key.replace("__", "/")
+            del f[key]
+            f[key] = value
+    return root
+
+
+@pytest.mark.parametrize("replace, needles", [
+    ({"episode_0__terminations": np.full(30, 0.5)}, ["'episode_0/terminations'", "0/1 flags", "0.5 at row 0"]),
+    ({"episode_1__truncations": np.full(25, 2)}, ["'episode_1/truncations'", "0/1 flags", "2 at row 0"]),
+    ({"episode_0__rewards": np.zeros((30, 2), np.float32)}, ["'episode_0/rewards'", "shape (T,)", "(30, 2)"]),
+    ({"episode_0__observations": np.zeros((31, 7), np.float32)}, ["'episode_0/observations'", "width 7", "expected 11"]),
+    ({"episode_2__actions": np.zeros((40, 2), np.float32)}, ["'episode_2/actions'", "width 2", "expected 3"]),
+])
+def test_malformed_minari_episodes_are_named(tmp_path, replace, needles):
+    """Flags that are not 0/1, per-step arrays of the wrong shape and rows of the wrong width are
+    refused naming the episode's key (before: loaded, a misleading row count, or 'damaged file')."""
+    root = _minari_with(tmp_path, **replace)
+    with pytest.raises(DataError) as err:
+        load_dataset(str(root))
+    msg = str(err.value)
+    assert msg.startswith(str(root / "data" / "main_data.hdf5")), msg
+    for n in needles:
+        assert n in msg, (n, msg)
+
+
+def test_an_empty_minari_episode_is_skipped(tmp_path):
+    root = _minari_with(tmp_path, episode_0__observations=np.zeros((1, 11), np.float32),
+                        episode_0__actions=np.zeros((0, 3), np.float32), episode_0__rewards=np.zeros(0, np.float32),
+                        episode_0__terminations=np.zeros(0, bool), episode_0__truncations=np.zeros(0, bool))
+    assert len(load_dataset(str(root), Preprocessing(reward_transform="none")).transitions) == 25 + 40
