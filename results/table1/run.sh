@@ -13,7 +13,7 @@
 # CORES: comma-separated CPU ids, one pinned single-threaded process each. QDOT_SRC: the source tree
 # the runs use (a worktree checked out at a fixed commit, so that edits in progress elsewhere never
 # reach a run; default: this checkout). PARTS: which of probe (IQL on hopper-medium-v5 only), clip (Q-DOT --clip-transport
-# on hopper-medium-v5), grid (BC, 10%BC, TD3+BC, IQL, Q-DOT), alpha
+# on hopper-medium-v5), transport (Q-DOT on medium-replay, seed 0), grid (BC, 10%BC, TD3+BC, IQL, Q-DOT), alpha
 # (the ablation) and advw (AdvW's column) to run, in that order (default: all three). The datasets
 # must exist (`qdot data make ID`).
 set -u
@@ -36,9 +36,13 @@ for part in $PARTS; do
     # the open question the paper leaves (SPEC 3): Q-DOT with T clipped to the action box before the
     # policy step (--clip-transport), hopper-medium-v5, against the default (unclipped) alpha = 20 runs
     clip) sweep --algos qdot --datasets hopper-medium-v5 --root "$ROOT/clip" -- --clip-transport ;;
+    # Q-DOT on the medium-replay datasets, seed 0: the runs the transport figure reads (checkpoints
+    # kept), ahead of their turn in the grid
+    transport) sweep --algos qdot --datasets halfcheetah-medium-replay-v5,hopper-medium-replay-v5,walker2d-medium-replay-v5 \
+      --seeds 0 --root "$ROOT/runs" ;;
     grid) sweep --algos bc,pbc,td3bc,iql,qdot --datasets "$DATASETS" --root "$ROOT/runs" ;;
     alpha) sweep --algos qdot --datasets hopper-medium-v5 --grid alpha=1,5,20,100 --root "$ROOT/alpha" ;;
     advw) sweep --algos advw --datasets "$DATASETS" --root "$ROOT/runs" ;;
-    *) echo "run.sh: PARTS: unknown part '$part' (expected probe, clip, grid, alpha or advw)" >&2; exit 2 ;;
+    *) echo "run.sh: PARTS: unknown part '$part' (expected probe, clip, transport, grid, alpha or advw)" >&2; exit 2 ;;
   esac
 done
