@@ -303,6 +303,30 @@ def _run_ray(todo: list[Job], address: str, log) -> list[int]:
     return codes
 
 
+def run_sweep(cfg: SweepConfig, log=print, check=None) -> dict:
+    """Run the sweep's unfinished points. ``check(argv)``, when given, is called on every new run's
+    ``qdot train`` arguments before anything runs, and raises to refuse the whole sweep (``qdot
+    sweep`` passes the train parser, so a bad grid value or train argument is refused up front)."""
+    validate_sweep(cfg)
+    all_jobs = jobs(cfg)
+    if check is not None:
+        for j in all_jobs:
+            if j.status == "new":
+                check(j.argv[1:])
+    todo = [j for j in all_jobs if j.status in ("resume", "new")]
+    layout = pick_layout(cfg.layout, os.cpu_count() or 1)
+    log(f"{len(all_jobs)} runs: {sum(j.status == 'done' for j in all_jobs)} done, "
+        f"{sum(j.status == 'running' for j in all_jobs)} running elsewhere, "
+        f"{sum(j.status == 'resume' for j in all_jobs)} to resume, {sum(j.status == 'new' for j in all_jobs)} new; "
+        f"{'ray ' + cfg.ray_address if cfg.ray_address else 'layout ' + layout}")
+    if cfg.dry_run:
+        for j in todo:
+            log(" ".join(command(j, None, False)[0]))
+        return {"jobs": len(all_jobs), "ran": 0, "failed": 0}
+    codes = _run_ray(todo, cfg.ray_address, log) if cfg.ray_address else _run_local(todo, layout, cfg.workers, log, cfg.cores)
+    return {"jobs": len(all_jobs), "ran": len(todo), "failed": sum(c != 0 for c in codes), "layout": layout}
+
+
 def write_layout_measurement(benchmark, out: Path = LAYOUT_MEASUREMENT) -> Path:
     """Copy the machine and the Q-DOT (ICNN) / IQL hopper rows of a throughput benchmark's JSON into
     ``out`` (what ``--layout auto`` reads)."""

@@ -59,6 +59,15 @@ def parse_backends(spec: str) -> list[str]:
     return ["jsonl"] + [n for n in dict.fromkeys(names) if n != "jsonl"]
 
 
+def check_backends(spec: str) -> None:
+    """Refuse an unknown backend, or one whose package is missing, before a run directory is made."""
+    for name in parse_backends(spec):
+        if name == "tensorboard":
+            require("tensorboardX", "logging", "--log tensorboard")
+        elif name == "wandb":
+            require("wandb", "logging", "--log wandb")
+
+
 def _scalars(record: dict, prefix: str, keys=None) -> dict:
     out = {}
     for k, v in record.items():

@@ -185,6 +185,7 @@ def _corpus(tmp: Path) -> dict:
     arg_case("options", "hidden_dims_0", ["--hidden-dims", "0"], ["--hidden-dims 0"])
     arg_case("options", "unknown_env", ["--env-id", "NoSuchEnv-v0"], ["NoSuchEnv-v0", "cannot be created"])
     arg_case("options", "unknown_algo", ["--algo", "nope"], ["--algo nope", "unknown algorithm"])
+    arg_case("options", "log_unknown_backend", ["--log", "jsonl,bogus"], ["--log jsonl,bogus", "unknown backend bogus"])
     # -- run directories --
     afile = tmp / "a-file"
     afile.write_text("x")
@@ -269,10 +270,14 @@ def _corpus(tmp: Path) -> dict:
     cases["sweep_ray_without_ray"] = ("extras", ["sweep", "--algos", "iql", "--datasets", str(ok), "--seeds", "0",
                                                  "--steps", "10", "--root", str(tmp / "sweep"), "--ray-address",
                                                  "local"], ["ray", "qdot[experiments]"], [tmp / "sweep"])
+    w = tmp / "w-log-tensorboard"
+    cases["log_tensorboard_without_package"] = ("extras", _train(ok, w, "--log", "tensorboard"),
+                                                ["--log tensorboard", "tensorboardX", "qdot[logging]"], [w])
     return cases
 
 
-BLOCK = {"plot_without_matplotlib": ["matplotlib"], "sweep_ray_without_ray": ["ray"]}
+BLOCK = {"plot_without_matplotlib": ["matplotlib"], "sweep_ray_without_ray": ["ray"],
+         "log_tensorboard_without_package": ["tensorboardX"]}
 
 
 @pytest.fixture(scope="module")

@@ -76,3 +76,24 @@ def test_a_failed_run_that_wrote_files_is_kept(tmp_path, monkeypatch):
     todo = jobs(SweepConfig(algos="iql", datasets="x", seeds="0", root=str(tmp_path / "keep")))
     sweep._run_local(todo, "all_cores", 1, logged.append)
     assert logged[-1] == f"ok: {todo[0].workdir}" and (todo[0].workdir / "final.json").exists()
+
+
+def test_dry_run_lists_the_points_and_skips_one_being_trained(tmp_path):
+    """run_sweep end to end without training: finished, locked and new points are counted apart,
+    and only the new ones are listed."""
+    from qdot.experiments.sweep import run_sweep
+    from qdot.training.rundir import RunLock
+
+    cfg = SweepConfig(algos="bc", datasets="x", seeds="0,1,2", root=str(tmp_path), steps=10, dry_run=True)
+    done, busy = tmp_path / "bc" / "x" / "default" / "s0", tmp_path / "bc" / "x" / "default" / "s1"
+    done.mkdir(parents=True)
+    (done / "final.json").write_text("{}")
+    busy.mkdir(parents=True)
+    lines = []
+    with RunLock(busy):
+        out = run_sweep(cfg, log=lines.append, check=lambda argv: lines.append(("checked", argv[argv.index("--seed") + 1])))
+    assert out == {"jobs": 3, "ran": 0, "failed": 0}
+    assert ("checked", "2") in lines and ("checked", "1") not in lines
+    assert lines[1].startswith("3 runs: 1 done, 1 running elsewhere, 0 to resume, 1 new")
+    listed = [x for x in lines if isinstance(x, str) and " train " in x]
+    assert len(listed) == 1 and "--seed 2" in listed[0]
