@@ -99,6 +99,7 @@ def parse_train(argv: list[str]):
     from qdot import agents
     from qdot.training import validate
     from qdot.training.config import DEFAULT_DATASET, RunConfig
+    from qdot.training.loggers import check_backends
     from qdot.training.run import preset_config
 
     peek = _peek(argv, "--algo", "--dataset", "--data-dir", "--env-id")
@@ -118,6 +119,7 @@ def parse_train(argv: list[str]):
     seeds = parsed.run.seed_list()
     validate.validate_run(parsed.run, seeds)
     validate.validate_agent(parsed.agent)
+    check_backends(parsed.run.log)
     return parsed.run, parsed.agent, seeds
 
 

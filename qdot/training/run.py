@@ -130,6 +130,7 @@ def train_seeds(run: RunConfig, seeds: list[int], agent_config=None, resume: boo
     be resumed alone with ``qdot train --resume DIR``."""
     # Everything is checked before a run directory is created: a refused run leaves nothing behind.
     validate.validate_run(run, list(seeds))
+    loggers.check_backends(run.log)
     if agent_config is not None:
         validate.validate_agent(agent_config)
     dataset = open_dataset(run)

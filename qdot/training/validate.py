@@ -109,9 +109,6 @@ def validate_run(run, seeds: list[int]) -> None:
         value = getattr(run, name)
         if value is not None and not str(value).strip():
             raise ConfigError(f"{option(name)} {value!r}: expected a non-empty value")
-    from qdot.training.loggers import check_backends
-
-    check_backends(run.log)
 
 
 def validate_resolved(run) -> None:
