@@ -168,3 +168,22 @@ def test_bf16_update_matches_fp32_within_bf16_rounding_at_every_task_shape(varia
                                                               leaves(getattr(agent32, name).params))])
         cos = float(d16 @ d32 / (np.linalg.norm(d16) * np.linalg.norm(d32)))
         assert cos > 0.9, (name, cos)
+
+
+@pytest.mark.parametrize("variant", ["qdot-icnn", "qdot-picnn"])
+def test_qdot_value_learning_is_exactly_iqls(variant):
+    """Q-DOT's V, Q and target-Q updates never read psi or the policy (Algorithm 1, steps 1, 2 and 5),
+    so from the same seed and batches its critics are bit-identical to IQL's, while its policy is
+    not (it regresses on T(s, a) instead of a). The Table-1 runs show the same: Q-DOT and IQL on
+    hopper-medium-v5, seed 0, log the same q and v to the last digit after 100k steps."""
+    _, iql = make("iql")
+    algo, qd = make(variant)
+    iql_update, qd_update = jax.jit(agents.get("iql").update), jax.jit(algo.update)
+    assert same(iql.critic.params, qd.critic.params) and same(iql.value.params, qd.value.params)
+    for k in range(5):
+        iql, _ = iql_update(iql, batch(k))
+        qd, _ = qd_update(qd, batch(k))
+    for name in ("critic", "value"):
+        assert same(getattr(iql, name).params, getattr(qd, name).params), name
+    assert same(iql.target_critic_params, qd.target_critic_params)
+    assert not same(iql.actor.params, qd.actor.params)
