@@ -239,6 +239,30 @@ def summary(t: dict, alpha_root: Path, runs_root: Path | None = None, transport:
             "core_hours": hours}
 
 
+def render_ablations(s: dict) -> str:
+    """Markdown tables of the alpha ablation and of --clip-transport (hopper-medium-v5), from summary()."""
+    fmt = lambda c: f"{c['mean']:.1f} ± {c['stderr']:.1f}"  # noqa: E731
+    out = []
+    if s["alpha"]:
+        out += ["### Q-DOT's alpha ablation (hopper-medium-v5, 100k steps)", "",
+                "| alpha | seeds | final | last three |", "|---|---|---|---|"]
+        out += [f"| {float(a):g} | {v['final']['seeds']} | {fmt(v['final'])} | {fmt(v['last3'])} |"
+                for a, v in s["alpha"].items()]
+        out.append("")
+    if s.get("clip_transport"):
+        names = {"no_clip": "T as it is (the paper; default)", "clip": "T clipped to the box (--clip-transport)"}
+        out += ["### clipping T to the action box (Q-DOT, alpha = 20, hopper-medium-v5, 100k steps)", "",
+                "| policy target | seeds | final | last three | T outside the box (last step) |", "|---|---|---|---|---|"]
+        for k in ("no_clip", "clip"):
+            if k in s["clip_transport"]:
+                v = s["clip_transport"][k]
+                frac = v["transport_outside_frac_last"]
+                out.append(f"| {names[k]} | {','.join(map(str, v['seeds']))} | {fmt(v['final'])} | {fmt(v['last3'])} | "
+                           f"{'–' if frac is None else f'{frac:.3f}'} |")
+        out.append("")
+    return "\n".join(out) + ("\n" if out else "")
+
+
 def claims(s: dict, metric: str = "last3") -> dict:
     """The paper's claims, each read off the summary (``metric``: last3, the less noisy of the two
     scores, or final). Only what the finished runs can decide is filled in.
@@ -308,10 +332,10 @@ def figures(runs_root: Path, alpha_root: Path, out: Path) -> list[Path]:
 
 def main() -> None:
     t = collect(HERE / "runs")
-    (HERE / "table.md").write_text(render(t, "md") + "\n" + render_paper())
-    (HERE / "table.tex").write_text(render(t, "tex"))
     s = summary(t, HERE / "alpha", clip_root=HERE / "clip")
     s["claims"] = claims(s)
+    (HERE / "table.md").write_text(render(t, "md") + "\n" + render_ablations(s) + "\n" + render_paper())
+    (HERE / "table.tex").write_text(render(t, "tex"))
     (HERE / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
     for f in figures(HERE / "runs", HERE / "alpha", HERE):
         print(f"wrote {f}")

@@ -104,6 +104,11 @@ def test_clip_transport_comparison(tmp_path):
     assert c["no_clip"]["transport_outside_frac_last"] == pytest.approx(0.16)
     s = S.summary(S.collect(tmp_path / "runs"), alpha, tmp_path / "runs", transport=False, clip_root=clip)
     assert s["clip_transport"] == c and s["core_hours"]["qdot (clip-transport)"] == pytest.approx(2000 / 3600, abs=0.01)
+    md = S.render_ablations(s).splitlines()
+    se = np.std([50.0, 70.0], ddof=1) / np.sqrt(2)
+    assert f"| T clipped to the box (--clip-transport) | 0,1 | 60.0 ± {se:.1f} | 41.7 ± 8.3 | 0.200 |" in md
+    assert "| T as it is (the paper; default) | 0 | 30.0 ± 0.0 | 30.0 ± 0.0 | 0.160 |" in md
+    assert "| 5 | 1 | 99.0 ± 0.0 | 99.0 ± 0.0 |" in md and "| 20 | 1 | 30.0 ± 0.0 | 30.0 ± 0.0 |" in md
 
 
 @pytest.mark.fast
