@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Iterable, Optional
 
 from qdot.data.transitions import Preprocessing
-from qdot.errors import DataError
+from qdot.errors import DataError, QdotError
 from qdot.training.checkpoint import CHECKPOINT_NAME
 from qdot.training.config import RunConfig
 
@@ -92,12 +92,37 @@ def is_locked(path) -> bool:
         os.close(fd)
 
 
+def _jsonl_lines(path: Path) -> list[tuple[str, dict]]:
+    """(line, record) for every record of a JSONL file. A last line cut short (no newline: a run
+    killed while appending) is dropped; any other line that is not a JSON object is a DataError."""
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as err:
+        raise DataError(f"{path}: cannot be read: {err}") from None
+    lines = text.splitlines()
+    out = []
+    for i, ln in enumerate(lines):
+        if not ln.strip():
+            continue
+        try:
+            rec = json.loads(ln)
+        except ValueError as err:
+            if i == len(lines) - 1 and not text.endswith("\n"):
+                break  # the partial last line of an interrupted append
+            raise DataError(f"{path}: line {i + 1}: not valid JSON (expected one JSON object per line, as "
+                            f"`qdot train` writes): {err}") from None
+        if not isinstance(rec, dict):
+            raise DataError(f"{path}: line {i + 1}: expected a JSON object, found {type(rec).__name__}")
+        out.append((ln, rec))
+    return out
+
+
 def read_jsonl(path) -> list[dict]:
     """Every record of a JSONL file (none when the file does not exist)."""
     path = Path(path)
     if not path.exists():
         return []
-    return [json.loads(ln) for ln in path.read_text().splitlines() if ln.strip()]
+    return [rec for _, rec in _jsonl_lines(path)]
 
 
 def append_jsonl(path, record: dict) -> None:
@@ -110,7 +135,12 @@ def truncate_jsonl(path, max_step: int) -> None:
     path = Path(path)
     if not path.exists():
         return
-    keep = [ln for ln in path.read_text().splitlines() if ln.strip() and json.loads(ln)["step"] <= max_step]
+    keep = []
+    for i, (ln, rec) in enumerate(_jsonl_lines(path)):
+        if not isinstance(rec.get("step"), int):
+            raise DataError(f"{path}: record {i + 1}: key 'step' is missing or not an integer")
+        if rec["step"] <= max_step:
+            keep.append(ln)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text("".join(ln + "\n" for ln in keep))
     os.replace(tmp, path)
@@ -131,6 +161,18 @@ def run_config_from_dict(d: dict) -> RunConfig:
     d = dict(d)
     d["preprocessing"] = Preprocessing(**d.get("preprocessing", {}))
     return RunConfig(**d)
+
+
+def _json_object(path: Path, what: str) -> dict:
+    try:
+        value = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError) as err:
+        raise DataError(f"{path}: cannot be read (expected {what}): {err}") from None
+    except ValueError as err:
+        raise DataError(f"{path}: not valid JSON (expected {what} written by `qdot train`): {err}") from None
+    if not isinstance(value, dict):
+        raise DataError(f"{path}: expected a JSON object ({what}), found {type(value).__name__}")
+    return value
 
 
 @dataclasses.dataclass(frozen=True)
@@ -179,13 +221,7 @@ class RunDir:
     # ---------------------------------------------------------------- reading
     def config(self) -> dict:
         """config.json's content; a :class:`DataError` names the file when it cannot be read."""
-        try:
-            return json.loads(self.config_path.read_text())
-        except (OSError, UnicodeDecodeError) as err:
-            raise DataError(f"{self.config_path}: cannot be read (expected a run's config.json): {err}") from None
-        except ValueError as err:
-            raise DataError(f"{self.config_path}: not valid JSON (expected a run's config.json written by "
-                            f"`qdot train`): {err}") from None
+        return _json_object(self.config_path, "a run's config.json")
 
     def configs(self):
         """(config.json's content, its RunConfig, its algorithm config); a DataError names what is wrong."""
@@ -202,6 +238,13 @@ class RunDir:
                             f"`qdot train`)") from None
         except (TypeError, ValueError, AttributeError) as err:
             raise DataError(f"{self.config_path}: not a qdot run config ({' '.join(str(err).split())})") from None
+        from qdot.training import validate
+
+        try:  # the values too: a hand-edited config is refused as the same options would be
+            validate.validate_run(run, run.seed_list())
+            validate.validate_agent(agent_config)
+        except QdotError as err:
+            raise DataError(f"{self.config_path}: {err}") from None
         return cfg, run, agent_config
 
     def metrics(self) -> list[dict]:
@@ -211,7 +254,7 @@ class RunDir:
         return read_jsonl(self.evaluations_path)
 
     def final(self) -> Optional[dict]:
-        return json.loads(self.final_path.read_text()) if self.final_path.exists() else None
+        return _json_object(self.final_path, "a run's final.json") if self.final_path.exists() else None
 
     # ---------------------------------------------------------------- writing
     def write_config(self, record: dict) -> None:

@@ -204,6 +204,17 @@ def _corpus(tmp: Path) -> dict:
     no_key = _copy_run(run, tmp / "no-key", config_json=b'{"algo": "iql"}')
     cases["eval_config_missing_key"] = ("rundir", ["eval", str(no_key)],
                                         [str(no_key / "config.json"), "'run'", "missing"], [])
+    cfg = json.loads((run / "config.json").read_text())
+    cfg["run"]["steps"] = "abc"
+    bad_value = _copy_run(run, tmp / "bad-value", config_json=json.dumps(cfg).encode())
+    cases["eval_config_bad_value"] = ("rundir", ["eval", str(bad_value)],
+                                      [str(bad_value / "config.json"), "--steps abc"], [])
+    bad_final = _copy_run(run, tmp / "bad-final", final_json=b'{"normalized_score": ')
+    cases["table_final_not_json"] = ("rundir", ["table", str(bad_final), "--out", str(tmp / "tab2" / "t")],
+                                     [str(bad_final / "final.json"), "not valid JSON"], [tmp / "tab2"])
+    bad_evals = _copy_run(run, tmp / "bad-evals", final_json=b"{}", evaluations_jsonl=b'{"step": 10}\nnot json\n')
+    cases["plot_evaluations_damaged"] = ("rundir", ["plot", "curves", str(bad_evals), "--out", str(tmp / "f2" / "c.png")],
+                                         [str(bad_evals / "evaluations.jsonl"), "line 2"], [tmp / "f2"])
     trunc = _copy_run(run, tmp / "trunc", checkpoint_msgpack=ckpt[: len(ckpt) // 2])
     cases["resume_truncated_checkpoint"] = ("checkpoint", ["train", "--resume", str(trunc)],
                                             [str(trunc / "checkpoint.msgpack"), "truncated"], [])
