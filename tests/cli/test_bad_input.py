@@ -274,6 +274,13 @@ def _corpus(tmp: Path) -> dict:
                                      ["--max-outside-frac 2", "[0, 1]"], [])
     cases["export_out_under_file"] = ("commands", ["export", str(run), "--format", "npz", "--out",
                                                    str(afile / "policy.npz")], ["--out", "cannot be written"], [])
+    w = tmp / "w-data-dir-file"
+    cases["train_data_dir_is_file"] = ("commands", ["train", "--dataset", "hopper-random-v5", "--data-dir", str(afile),
+                                                    "--steps", "10", "--workdir", str(w)],
+                                       ["--data-dir", str(afile), "is a file"], [w])
+    cases["data_make_data_dir_under_file"] = ("commands", ["data", "make", "hopper-random-v5", "--size", "100",
+                                                           "--data-dir", str(afile / "sub")],
+                                              ["--data-dir", "is a file"], [])
     cases["unknown_command"] = ("commands", ["tarin", "--steps", "10"], ["unknown command 'tarin'", "train"], [])
     # -- optional packages --
     cases["plot_without_matplotlib"] = ("extras", ["plot", "curves", str(run)], ["matplotlib", "qdot[experiments]"],
