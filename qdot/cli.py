@@ -239,7 +239,7 @@ def cmd_data(argv: list[str]) -> None:
 
 
 def cmd_sweep(argv: list[str]) -> None:
-    from qdot.experiments.sweep import SweepConfig, run_sweep, validate_sweep
+    from qdot.experiments.sweep import SweepConfig, run_sweep
 
     # everything after a bare `--` is passed to every `qdot train` (tyro cannot take values that
     # start with a dash): qdot sweep ... -- --eval-interval 1000
@@ -268,7 +268,6 @@ def cmd_sweep(argv: list[str]) -> None:
         except QdotError as err:
             raise ConfigError(f"qdot sweep: run {workdir}: {err}") from None
 
-    validate_sweep(cfg)
     if cfg.ray_address:
         require("ray", "experiments", "qdot sweep --ray-address")
     out = run_sweep(cfg, check=check)

@@ -34,7 +34,7 @@ from typing import Optional
 
 from qdot.errors import ConfigError
 from qdot.training.rundir import is_locked
-from qdot.training.validate import check_int, check_seeds
+from qdot.training.validate import check_int, parse_seeds
 from qdot.xla import SINGLE_THREAD_XLA
 
 #: The layout measurement shipped with the package (see the module docstring).
@@ -105,15 +105,6 @@ def _items(option: str, text: str) -> list[str]:
     return items
 
 
-def seed_list(text: str) -> list[int]:
-    try:
-        seeds = [int(x) for x in str(text).split(",") if x.strip()]
-    except ValueError:
-        raise ConfigError(f"--seeds {text!r}: expected comma-separated integers like 0,1,2") from None
-    check_seeds(seeds, str(text))
-    return seeds
-
-
 def validate_sweep(cfg: SweepConfig) -> None:
     """Refuse a bad sweep before any run directory is made: the algorithms, datasets, seeds, steps,
     layout, workers, cores and grid axes. What only ``qdot train`` can judge (an option's name and
@@ -125,7 +116,7 @@ def validate_sweep(cfg: SweepConfig) -> None:
             raise ConfigError(f"--algos {cfg.algos}: unknown algorithm {algo!r} "
                               f"(expected some of {', '.join(agents.ALGORITHMS)})")
     _items("--datasets", cfg.datasets)
-    seed_list(cfg.seeds)
+    parse_seeds(cfg.seeds)
     check_int("steps", cfg.steps, 1)
     if cfg.layout not in LAYOUTS:
         raise ConfigError(f"--layout {cfg.layout}: expected one of {', '.join(LAYOUTS)}")
@@ -169,7 +160,7 @@ def validate_sweep(cfg: SweepConfig) -> None:
 def jobs(cfg: SweepConfig) -> list[Job]:
     axes = [_values(a) for a in cfg.grid]
     out = []
-    seeds = [str(s) for s in seed_list(cfg.seeds)]
+    seeds = [str(s) for s in parse_seeds(cfg.seeds)]
     for algo, dataset, seed in itertools.product(_items("--algos", cfg.algos), _items("--datasets", cfg.datasets), seeds):
         for combo in itertools.product(*[vals for _, vals in axes]) if axes else [()]:
             hp = [(name, v) for (name, _), v in zip(axes, combo)]

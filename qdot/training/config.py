@@ -6,7 +6,6 @@ import dataclasses
 from typing import Optional
 
 from qdot.data.transitions import Preprocessing
-from qdot.errors import ConfigError
 
 #: The dataset the README's main job trains on: qdot's own hopper-medium data (Hopper-v5, 1M steps of
 #: the shipped SAC medium policy), made on first use; a run on it shows learning within 20k steps.
@@ -70,11 +69,6 @@ class RunConfig:
     def seed_list(self) -> list[int]:
         if self.seeds is None:
             return [self.seed]
-        try:
-            seeds = [int(x) for x in str(self.seeds).split(",") if x.strip()]
-        except ValueError:
-            raise ConfigError(f"--seeds {self.seeds!r}: expected comma-separated integers like 0,1,2") from None
-        from qdot.training.validate import check_seeds
+        from qdot.training.validate import parse_seeds
 
-        check_seeds(seeds, str(self.seeds))
-        return seeds
+        return parse_seeds(self.seeds)

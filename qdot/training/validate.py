@@ -85,6 +85,16 @@ def check_seeds(seeds: list[int], text: Optional[str] = None) -> None:
                           f"each seed writes its own run directory)")
 
 
+def parse_seeds(text) -> list[int]:
+    """``--seeds`` text (``0,1,2``) as distinct seeds, refused with the option named."""
+    try:
+        seeds = [int(x) for x in str(text).split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError(f"--seeds {text!r}: expected comma-separated integers like 0,1,2") from None
+    check_seeds(seeds, str(text))
+    return seeds
+
+
 def validate_run(run, seeds: list[int]) -> None:
     """The run options that do not depend on the dataset."""
     from qdot import agents
