@@ -261,6 +261,11 @@ def write_dataset(dataset_id: str, episodes, env_id: str, ref_min: float, ref_ma
         spec = gym.envs.registration.EnvSpec(id=spec.id, entry_point=spec.entry_point,
                                              max_episode_steps=steps, kwargs={**spec.kwargs, **kwargs})
     raw_env = gym.make(spec)
+    if data_format == "arrow":
+        # Minari's Arrow storage builds each column with the space's dtype and refuses other dtypes
+        # (pyarrow "Mismatching list value type": float32 rows under Hopper's float64 Box); its HDF5
+        # storage keeps the rows' own dtype. Widening float32 -> float64 is exact.
+        episodes = [_as_space_dtypes(ep, raw_env.observation_space, raw_env.action_space) for ep in episodes]
     old = os.environ.get("MINARI_DATASETS_PATH")
     os.environ["MINARI_DATASETS_PATH"] = str(root)
     try:
@@ -280,3 +285,20 @@ def write_dataset(dataset_id: str, episodes, env_id: str, ref_min: float, ref_ma
     if extra_metadata:
         ds.storage.update_metadata({k: v for k, v in extra_metadata.items() if k != "algorithm_name"})
     return path
+
+
+def _as_space_dtypes(episode, observation_space, action_space):
+    """An ``EpisodeBuffer`` whose Box-space observations and actions carry their space's dtype."""
+    import dataclasses
+
+    import gymnasium as gym
+
+    def cast(values, space):
+        if isinstance(space, gym.spaces.Box):
+            return np.asarray(values, dtype=space.dtype)
+        if isinstance(space, gym.spaces.Dict) and isinstance(values, dict):
+            return {k: cast(v, space[k]) for k, v in values.items()}
+        return values
+
+    return dataclasses.replace(episode, observations=cast(episode.observations, observation_space),
+                               actions=cast(episode.actions, action_space))

@@ -1,0 +1,169 @@
+"""Options and commands the README shows, each checked for its effect (not only accepted):
+the per-domain presets and evaluation protocol, ``qdot train --help`` showing the preset,
+``qdot data info`` / ``qdot data list``, the preprocessing flags of ``qdot train``, and
+``qdot data make --format minari-arrow`` with its default output folder."""
+
+import json
+import re
+
+import h5py
+import numpy as np
+import pytest
+
+from conftest import write_d4rl
+from qdot.cli import main, parse_train
+
+
+# The paper's appendix A (Q-DOT) and IQL's appendix B, written out here rather than read from the code.
+EXPECTED = {
+    ("qdot", "hopper-medium-v5"): dict(expectile=0.7, alpha=20.0, beta=3.0),
+    ("qdot", "antmaze-umaze-v2"): dict(expectile=0.9, alpha=20.0, beta=20.0),
+    ("qdot", "kitchen-complete-v0"): dict(expectile=0.7, alpha=400.0, beta=0.5, dropout_rate=0.1),
+    ("iql", "hopper-medium-v5"): dict(expectile=0.7, beta=3.0),
+    ("iql", "antmaze-umaze-v2"): dict(expectile=0.9, beta=10.0),
+    ("iql", "kitchen-complete-v0"): dict(expectile=0.7, beta=0.5, dropout_rate=0.1),
+}
+
+
+@pytest.mark.fast
+@pytest.mark.parametrize("algo,dataset", sorted(EXPECTED))
+def test_the_domain_preset_is_the_papers(algo, dataset, data_dir):
+    _, agent, _ = parse_train(["--algo", algo, "--dataset", dataset])
+    for key, value in EXPECTED[algo, dataset].items():
+        assert getattr(agent, key) == value, (algo, dataset, key)
+    if "kitchen" not in dataset:
+        assert agent.dropout_rate in (None, 0.0)
+
+
+@pytest.mark.fast
+def test_an_explicit_option_overrides_the_preset(data_dir):
+    _, agent, _ = parse_train(["--algo", "qdot", "--dataset", "kitchen-complete-v0", "--beta", "7", "--alpha", "3"])
+    assert (agent.beta, agent.alpha, agent.dropout_rate) == (7.0, 3.0, 0.1)
+
+
+@pytest.mark.fast
+def test_a_file_is_given_the_preset_of_its_environment(tmp_path, data_dir):
+    """A file that is not a known id takes its domain from its env_id attribute, or from --env-id."""
+    p = tmp_path / "maze.hdf5"
+    write_d4rl(p, n=60, obs_dim=29, act_dim=8, attrs={"env_id": "AntMaze_UMaze-v4"})
+    _, agent, _ = parse_train(["--algo", "qdot", "--dataset", str(p)])
+    assert (agent.expectile, agent.beta) == (0.9, 20.0)
+    plain = tmp_path / "plain.hdf5"
+    write_d4rl(plain, n=60)
+    _, agent, _ = parse_train(["--algo", "qdot", "--dataset", str(plain), "--env-id", "FrankaKitchen-v1"])
+    assert (agent.alpha, agent.beta) == (400.0, 0.5)
+    _, agent, _ = parse_train(["--algo", "qdot", "--dataset", str(plain)])
+    assert (agent.alpha, agent.beta) == (20.0, 3.0)
+
+
+@pytest.mark.fast
+def test_antmaze_evaluation_protocol_unless_given():
+    from qdot.training.config import RunConfig
+
+    r = RunConfig(dataset="antmaze-umaze-v2").resolved("antmaze")
+    assert (r.eval_interval, r.eval_episodes) == (100_000, 100)
+    r = RunConfig().resolved("locomotion")
+    assert (r.eval_interval, r.eval_episodes) == (5000, 10)
+    r = RunConfig(eval_interval=2000, eval_episodes=3, steps_per_call=5000).resolved("antmaze")
+    assert (r.eval_interval, r.eval_episodes, r.steps_per_call) == (2000, 3, 2000)
+
+
+@pytest.mark.fast
+def test_train_help_shows_the_presets_defaults(capsys, data_dir):
+    with pytest.raises(SystemExit) as e:
+        main(["train", "--algo", "qdot", "--dataset", "kitchen-complete-v0", "--help"])
+    assert e.value.code == 0
+    out = re.sub(r"\s+", " ", capsys.readouterr().out)
+    assert "kitchen preset" in out
+    alpha = re.search(r"--alpha FLOAT .*?\(default: ([0-9.]+)\)", out)
+    assert alpha and float(alpha.group(1)) == 400.0
+
+
+@pytest.mark.fast
+def test_data_info_reports_the_file_as_stored(tmp_path, capsys, data_dir):
+    p = tmp_path / "h.hdf5"
+    d = write_d4rl(p, n=400, episode_len=50, terminal_every=4, attrs={"env_id": "Hopper-v5"})
+    main(["data", "info", str(p)])
+    out = capsys.readouterr().out
+    rows = dict(re.findall(r"│\s*(\w+)\s*│\s*(\S+)\s*│", out))
+    # By hand, as D4RL's qlearning_dataset: row i pairs with row i+1; time-out rows and the last row go.
+    keep = [i for i in range(399) if not d["timeouts"][i]]
+    ends = np.flatnonzero(d["terminals"] | d["timeouts"])
+    returns = [d["rewards"][[i for i in keep if lo <= i <= hi]].sum() for lo, hi in
+               zip(np.r_[0, ends[:-1] + 1], ends)]
+    assert int(rows["transitions"]) == len(keep) == 393
+    assert int(rows["episodes"]) == 8
+    assert int(rows["terminals"]) == int(d["terminals"].sum()) == 2
+    assert int(rows["timeouts"]) == int(d["timeouts"].sum()) == 6
+    assert float(rows["return_mean"]) == pytest.approx(np.mean(returns), rel=1e-3)
+    assert float(rows["act_max"]) == pytest.approx(d["actions"].max(), rel=1e-3)  # not clipped
+
+
+@pytest.mark.fast
+def test_data_list_says_which_files_are_here(tmp_path, capsys):
+    root = tmp_path / "root"
+    (root / "generated").mkdir(parents=True)
+    write_d4rl(root / "generated" / "hopper-medium-v5.hdf5", n=20)
+    main(["data", "list", "--data-dir", str(root)])
+    out = capsys.readouterr().out
+    assert out.splitlines()[0] == f"data folder: {root}"
+    state = {ln.split()[0]: ln for ln in out.splitlines()[1:]}
+    assert state["hopper-medium-v5"].endswith("local")
+    assert state["hopper-random-v5"].endswith("can be made (qdot data make)")
+    assert state["antmaze-umaze-v2"].endswith("absent (download the D4RL file)")
+    assert "Hopper-v5" in state["hopper-medium-v5"]
+
+
+@pytest.mark.fast
+def test_preprocessing_flags_reach_the_training_data(tmp_path, data_dir):
+    from qdot.training.run import open_dataset
+
+    p = tmp_path / "h.hdf5"
+    d = write_d4rl(p, n=200, episode_len=50, attrs={"env_id": "Hopper-v5"})
+    base = ["--dataset", str(p)]
+    t = open_dataset(parse_train(base)[0]).transitions
+    assert len(t) == 199 - 3  # time-outs at rows 49, 99, 149 dropped, the last row has no successor
+
+    # kept time-outs pair with the next episode's first row, so the rows form one trajectory: no scaling
+    run = parse_train(base + ["--no-drop-timeouts", "--reward-transform", "none"])[0]
+    np.testing.assert_array_equal(open_dataset(run).transitions.rewards, d["rewards"][:199])
+
+    raw = open_dataset(parse_train(base + ["--reward-transform", "none"])[0]).transitions
+    keep = [i for i in range(199) if not d["timeouts"][i]]
+    np.testing.assert_array_equal(raw.rewards, d["rewards"][keep])
+    # the locomotion default: r * 1000 / (max return - min return) over the trajectories (IQL)
+    rets = [raw.rewards[a:b].sum() for a, b in ((0, 49), (49, 98), (98, 147), (147, 196))]
+    np.testing.assert_allclose(t.rewards, raw.rewards * 1000 / (max(rets) - min(rets)), rtol=1e-5)
+
+    clipped = open_dataset(parse_train(base + ["--clip-actions", "0.5"])[0]).transitions
+    np.testing.assert_array_equal(clipped.actions, np.clip(d["actions"][keep], -0.5, 0.5))
+    unclipped = open_dataset(parse_train(base + ["--clip-actions", "None"])[0]).transitions
+    np.testing.assert_array_equal(unclipped.actions, d["actions"][keep])
+
+    stored = open_dataset(parse_train(base + ["--no-next-obs-from-next-row"])[0]).transitions
+    np.testing.assert_array_equal(stored.next_observations, d["next_observations"][keep])
+    np.testing.assert_array_equal(t.next_observations, d["observations"][[i + 1 for i in keep]])
+
+
+@pytest.mark.slow
+def test_data_make_minari_arrow_into_the_data_folder(tmp_path, monkeypatch, capsys):
+    """--format minari-arrow writes Minari's Arrow format; with no $MINARI_DATASETS_PATH the dataset
+    goes to <data_dir>/minari, where `qdot train` finds it by id."""
+    pytest.importorskip("pyarrow")
+    from minari.dataset.minari_storage import MinariStorage
+
+    from qdot.data import load_dataset
+
+    monkeypatch.delenv("MINARI_DATASETS_PATH", raising=False)
+    data = tmp_path / "data"
+    main(["data", "make", "hopper-random-v5", "--size", "300", "--data-dir", str(data), "--format", "minari-arrow"])
+    path = data / "minari" / "qdot" / "hopper" / "random-n300-v0"
+    assert capsys.readouterr().out.strip() == str(path)
+    meta = json.loads((path / "data" / "metadata.json").read_text())
+    assert meta["data_format"] == "arrow"
+    storage = MinariStorage.read(path / "data")
+    actions = np.concatenate([ep["actions"] for ep in storage.get_episodes(range(storage.total_episodes))])
+    with h5py.File(data / "generated" / "hopper-random-v5-n300.hdf5", "r") as f:
+        np.testing.assert_array_equal(actions, f["actions"][()])
+    ds = load_dataset("qdot/hopper/random-n300-v0", data_dir=str(data), check_env=False)
+    assert ds.env_id == "Hopper-v5" and len(ds.transitions) > 0
