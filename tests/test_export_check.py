@@ -1,5 +1,6 @@
 """`qdot export` (ONNX through jax2onnx, run in onnxruntime; npz with the numpy forward pass), both
-matching `run.act` to 1e-5 on dataset observations, and `qdot check` on a trained Q-DOT map (passes)
+matching `run.act` to 1e-5 on dataset observations for each kind of actor (Gaussian mean, TD3+BC's
+deterministic actor, AdvW's squashed Gaussian, BC), and `qdot check` on a trained Q-DOT map (passes)
 and on a non-convex potential (fails, exit status 1)."""
 
 import json
@@ -20,7 +21,8 @@ TINY = ["--hidden-dims", "32", "32"]
 def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("runs")
     data = make_dataset("hopper-random-v5", root / "data", seed=0, size=2000)
-    for algo, steps, extra in (("qdot", 400, ["--psi-hidden-dims", "32", "32"]), ("td3bc", 100, [])):
+    for algo, steps, extra in (("qdot", 400, ["--psi-hidden-dims", "32", "32"]), ("td3bc", 100, []),
+                               ("advw", 100, []), ("bc", 100, [])):
         main(["train", "--algo", algo, "--dataset", str(data), "--steps", str(steps), "--eval-interval", str(steps),
               "--eval-episodes", "1", "--steps-per-call", "100", "--workdir", str(root / algo), "--no-progress",
               *TINY, *extra])
@@ -29,7 +31,7 @@ def runs(tmp_path_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo", ["qdot", "td3bc"])
+@pytest.mark.parametrize("algo", ["qdot", "td3bc", "advw", "bc"])  # the four actor kinds (IQL acts as Q-DOT)
 def test_exported_policies_match_run_act(runs, algo, capsys):
     pytest.importorskip("jax2onnx")
     pytest.importorskip("onnxruntime")
