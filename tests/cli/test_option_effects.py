@@ -167,3 +167,25 @@ def test_data_make_minari_arrow_into_the_data_folder(tmp_path, monkeypatch, caps
         np.testing.assert_array_equal(actions, f["actions"][()])
     ds = load_dataset("qdot/hopper/random-n300-v0", data_dir=str(data), check_env=False)
     assert ds.env_id == "Hopper-v5" and len(ds.transitions) > 0
+
+
+@pytest.mark.slow
+def test_batch_size_is_the_minibatch_the_update_sees(tmp_path, monkeypatch, data_dir):
+    from qdot.training import loop
+
+    seen = []
+    sample = loop.sample_batch
+
+    def spy(data, key, batch_size):
+        batch = sample(data, key, batch_size)
+        seen.append({k: v.shape[0] for k, v in batch.items()})
+        return batch
+
+    monkeypatch.setattr(loop, "sample_batch", spy)
+    p = tmp_path / "h.hdf5"
+    write_d4rl(p, n=300, attrs={"env_id": "Hopper-v5"})
+    main(["train", "--algo", "bc", "--dataset", str(p), "--batch-size", "24", "--steps", "10", "--eval-interval", "10",
+          "--steps-per-call", "10", "--eval-episodes", "1", "--hidden-dims", "8", "8", "--workdir", str(tmp_path / "w"),
+          "--no-progress"])
+    assert seen and all(set(s.values()) == {24} for s in seen)
+    assert json.loads((tmp_path / "w" / "config.json").read_text())["run"]["batch_size"] == 24
