@@ -123,11 +123,15 @@ def train_and_evaluate(run: RunConfig, agent_config=None, resume: bool = False,
 
 
 def train_seeds(run: RunConfig, seeds: list[int], agent_config=None, resume: bool = False,
-                command: Optional[str] = None, seed_layout: str = "unroll") -> list[dict]:
-    """Train one agent per seed in one compiled program (``seed_layout``: see ``loop.SeedGroup``).
+                command: Optional[str] = None, seed_layout: Optional[str] = None) -> list[dict]:
+    """Train one agent per seed in one compiled program (``seed_layout``, default ``run.seed_layout``:
+    see ``loop.SeedGroup``; the layout used is the one config.json records, which ``--resume`` reuses).
 
     Every seed gets its own run directory, in the same format as a single-seed run; each can also
     be resumed alone with ``qdot train --resume DIR``."""
+    if seed_layout is not None:
+        run = dataclasses.replace(run, seed_layout=seed_layout)
+    seed_layout = run.seed_layout
     # Everything is checked before a run directory is created: a refused run leaves nothing behind.
     validate.validate_run(run, list(seeds))
     loggers.check_backends(run.log)
