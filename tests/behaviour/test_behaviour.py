@@ -56,6 +56,7 @@ def test_ship_policies_and_make_every_kind(tmp_path):
     assert meta["medium_return_deterministic"] == cands[meta["medium_step"]]["deterministic"]
     with pytest.raises(ValueError, match="medium_criterion"):
         ship.ship(run, "Hopper-v5", root=tmp_path / "other", episodes=1, medium_criterion="best")
+    _criterion_picks_on_its_own_returns(ship, run, tmp_path)
     assert (root / "Hopper-v5" / "expert.msgpack").exists()
     data = tmp_path / "data"
     sizes = {}
@@ -111,3 +112,23 @@ def test_resume_restores_the_full_physics_state():
     uninterrupted = rollout()
     np.testing.assert_array_equal(rollout(resume_at=200), uninterrupted)
     assert np.abs(rollout(resume_at=200, full=False) - uninterrupted).max() > 0
+
+
+
+def _criterion_picks_on_its_own_returns(ship, run, tmp_path):
+    """``--criterion``: with measured returns where the deterministic returns favour step 200 and the
+    stochastic ones step 400 (expert 300, so the target is 100), each criterion picks its own step."""
+    returns = [300.0, 290.0,  # the expert, deterministic then stochastic
+               100.0, 10.0,   # step 200: on target deterministically
+               10.0, 100.0]   # step 400: on target stochastically
+    orig, picked = ship.policy_returns, {}
+    for criterion in ("deterministic", "stochastic"):
+        seq = iter(returns)
+        ship.policy_returns = lambda *a, **k: np.array([next(seq)])
+        try:
+            meta = ship.ship(run, "Hopper-v5", root=tmp_path / criterion, episodes=1, medium_criterion=criterion)
+        finally:
+            ship.policy_returns = orig
+        assert [c["step"] for c in meta["medium_candidates"]] == [200, 400]
+        picked[criterion] = (meta["medium_step"], meta["medium_criterion"])
+    assert picked == {"deterministic": (200, "deterministic"), "stochastic": (400, "stochastic")}

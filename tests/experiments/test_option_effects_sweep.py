@@ -135,3 +135,31 @@ def test_table_bootstrap_seed_is_recorded_and_moves_the_cis(tmp_path):
     again = tmp_path / "again" / "table"
     main(["table", str(tmp_path / "runs"), "--out", str(again), "--reps", "50", "--bootstrap-seed", "7"])
     assert json.loads(again.with_name("table_rliable.json").read_text())["aggregates"] == b
+
+
+@pytest.mark.fast
+def test_write_layout_copies_the_benchmark_rows_that_auto_reads(tmp_path, capsys):
+    """``python -m qdot.experiments.sweep --write-layout B`` keeps the machine and the Q-DOT/IQL hopper
+    rows of the per-core and one-process layouts; ``--layout auto`` then follows them. The shipped
+    file is exactly what it makes of the committed benchmark."""
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[2]
+    shipped = sweep.write_layout_measurement(repo / "benchmarks" / "results" / "throughput.json", tmp_path / "s.json")
+    assert json.loads(shipped.read_text()) == json.loads(sweep.LAYOUT_MEASUREMENT.read_text())
+
+    def row(algo, layout, ups, shape="hopper"):
+        return {"algo": algo, "shape": shape, "layout": layout, "updates_per_s": ups, "gflop": 1.0}
+
+    bench = tmp_path / "b.json"
+    bench.write_text(json.dumps({"machine": {"cpus": 2, "cpu": "x"}, "commit": "abc", "rows": [
+        row("qdot-icnn", "per_core x2", 90.0), row("qdot-icnn", "all_cores", 120.0), row("qdot-icnn", "vmap_2", 500.0),
+        row("qdot-icnn", "all_cores", 900.0, shape="halfcheetah"), row("bc", "all_cores", 1000.0),
+        row("iql", "per_core x2", 300.0)]}))
+    out = sweep.write_layout_measurement(bench, tmp_path / "l.json")
+    got = json.loads(out.read_text())
+    assert got["machine"] == {"cpus": 2} and got["commit"] == "abc"
+    assert [(r["algo"], r["layout"], r["updates_per_s"]) for r in got["rows"]] == [
+        ("qdot-icnn", "per_core x2", 90.0), ("qdot-icnn", "all_cores", 120.0), ("iql", "per_core x2", 300.0)]
+    assert sweep.pick_layout("auto", 2, out) == "all_cores"
+    assert sweep.pick_layout("auto", 4, out) == "per_core"  # measured on another machine
