@@ -189,3 +189,28 @@ def test_batch_size_is_the_minibatch_the_update_sees(tmp_path, monkeypatch, data
           "--no-progress"])
     assert seen and all(set(s.values()) == {24} for s in seen)
     assert json.loads((tmp_path / "w" / "config.json").read_text())["run"]["batch_size"] == 24
+
+
+@pytest.mark.fast
+@pytest.mark.parametrize("flag,kind", [([], "icnn"), (["--psi", "picnn"], "picnn")])
+def test_psi_option_chooses_the_potential_that_is_built(flag, kind, monkeypatch, data_dir):
+    """--psi reaches the agent's constructor: the potential built is the one asked for (the
+    potentials themselves are tested in tests/networks/test_potentials.py)."""
+    from qdot import agents
+    from qdot.agents import qdot as qdot_agent
+    from qdot.networks.potentials import ICNNPotential, PICNNPotential, make_potential
+
+    built = []
+
+    class Stop(Exception):
+        pass
+
+    def spy(*a, **k):
+        built.append(make_potential(*a, **k))
+        raise Stop
+
+    monkeypatch.setattr(qdot_agent, "make_potential", spy)
+    _, cfg, _ = parse_train(["--algo", "qdot", *flag, "--psi-hidden-dims", "8", "8"])
+    with pytest.raises(Stop):
+        agents.get("qdot").create(cfg, 11, 3, 0, 10)
+    assert isinstance(built[0], {"icnn": ICNNPotential, "picnn": PICNNPotential}[kind])
