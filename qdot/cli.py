@@ -118,6 +118,9 @@ def parse_train(argv: list[str]):
                               f"`qdot train --resume DIR` continues a killed run.")
     seeds = parsed.run.seed_list()
     validate.validate_run(parsed.run, seeds)
+    # the domain's evaluation protocol fills in the defaults: check them now, before a missing
+    # generated dataset is made (minutes), not after
+    validate.validate_resolved(parsed.run.resolved(domain))
     validate.validate_agent(parsed.agent)
     check_backends(parsed.run.log)
     return parsed.run, parsed.agent, seeds

@@ -214,3 +214,26 @@ def test_psi_option_chooses_the_potential_that_is_built(flag, kind, monkeypatch,
     with pytest.raises(Stop):
         agents.get("qdot").create(cfg, 11, 3, 0, 10)
     assert isinstance(built[0], {"icnn": ICNNPotential, "picnn": PICNNPotential}[kind])
+
+
+@pytest.mark.fast
+def test_eval_interval_is_checked_before_a_dataset_is_made(tmp_path, data_dir, monkeypatch, capsys):
+    """--eval-interval must be a multiple of --steps-per-call, with the domain's default interval
+    filled in; `qdot train` refuses it before making a missing generated dataset (minutes), not after."""
+    from qdot.behaviour import make
+    from qdot.errors import ConfigError
+
+    made = []
+    monkeypatch.setattr(make, "ensure_dataset", lambda *a, **k: made.append(a))
+    with pytest.raises(SystemExit) as e:
+        main(["train", "--steps", "10", "--eval-interval", "3", "--steps-per-call", "2", "--workdir", str(tmp_path / "w")])
+    assert e.value.code == 2
+    assert "--eval-interval 3: expected a multiple of --steps-per-call 2" in capsys.readouterr().err
+    # the defaults: 5,000 on locomotion and 100,000 on antmaze; 4,000 divides the second only after min()
+    with pytest.raises(ConfigError, match="--eval-interval 5000: expected a multiple of --steps-per-call 3000"):
+        parse_train(["--steps-per-call", "3000"])
+    with pytest.raises(ConfigError, match="--eval-interval 100000: expected a multiple of --steps-per-call 3000"):
+        parse_train(["--dataset", "antmaze-umaze-v2", "--steps-per-call", "3000"])
+    parse_train(["--dataset", "antmaze-umaze-v2", "--steps-per-call", "4000"])
+    parse_train(["--steps-per-call", "7000"])  # more than the interval: one call per evaluation
+    assert not made and not (tmp_path / "w").exists()
