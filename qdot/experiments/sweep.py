@@ -34,7 +34,7 @@ from typing import Optional
 
 from qdot.errors import ConfigError
 from qdot.training.rundir import is_locked
-from qdot.training.validate import check_int, parse_seeds
+from qdot.training.validate import MAX_STEPS, check_int, parse_seeds
 from qdot.xla import SINGLE_THREAD_XLA
 
 #: The layout measurement shipped with the package (see the module docstring).
@@ -117,7 +117,7 @@ def validate_sweep(cfg: SweepConfig) -> None:
                               f"(expected some of {', '.join(agents.ALGORITHMS)})")
     _items("--datasets", cfg.datasets)
     parse_seeds(cfg.seeds)
-    check_int("steps", cfg.steps, 1)
+    check_int("steps", cfg.steps, 1, MAX_STEPS)
     if cfg.layout not in LAYOUTS:
         raise ConfigError(f"--layout {cfg.layout}: expected one of {', '.join(LAYOUTS)}")
     check_int("workers", cfg.workers, 1, optional=True)

@@ -15,6 +15,8 @@ MAX_BATCH_SIZE = 1 << 20
 MAX_STEPS_PER_CALL = 1_000_000
 MAX_EVAL_EPISODES = 10_000
 MAX_SEED = (1 << 31) - 1
+#: Optax's step counts (the learning-rate schedules) are int32 when JAX runs without x64
+MAX_STEPS = (1 << 31) - 1
 MAX_WIDTH = 1 << 16
 
 # (lower, lower inclusive, upper, upper inclusive) per hyperparameter name, for every algorithm.
@@ -107,7 +109,7 @@ def validate_run(run, seeds: list[int]) -> None:
         check_int("seed", seeds[0], 0, MAX_SEED)
     else:
         check_seeds(list(seeds), run.seeds)
-    check_int("steps", run.steps, 1)
+    check_int("steps", run.steps, 1, MAX_STEPS)
     check_int("batch_size", run.batch_size, 1, MAX_BATCH_SIZE)
     check_int("eval_interval", run.eval_interval, 1, optional=True)
     check_int("eval_episodes", run.eval_episodes, 1, MAX_EVAL_EPISODES, optional=True)

@@ -168,8 +168,11 @@ def _corpus(tmp: Path) -> dict:
     data_case("values", "float64_beyond_float32", _file(
         tmp, "big-obs", observations=np.full((100, 11), 1e300)), ["'observations'", "float32"])
     # -- options (accepted silently or tracebacks before) --
-    arg_case("options", "steps_0", ["--steps", "0"], ["--steps 0", "integer >= 1"])
-    arg_case("options", "steps_minus_5", ["--steps=-5"], ["--steps -5", "integer >= 1"])
+    arg_case("options", "steps_0", ["--steps", "0"], ["--steps 0", "integer in [1, 2147483647]"])
+    arg_case("options", "steps_minus_5", ["--steps=-5"], ["--steps -5", "integer in [1, 2147483647]"])
+    # past int32 (optax's step counts) and past int64: refused, not started
+    arg_case("options", "steps_2_31", ["--steps", "2147483648"], ["--steps 2147483648", "integer in [1, 2147483647]"])
+    arg_case("options", "steps_1e20", ["--steps", "99999999999999999999"], ["--steps 99999999999999999999"])
     arg_case("options", "batch_size_0", ["--batch-size", "0"], ["--batch-size 0"])
     arg_case("options", "seeds_comma", ["--seeds", ","], ["--seeds", "comma-separated integers"])
     arg_case("options", "seeds_duplicate", ["--seeds", "0,0"], ["--seeds 0,0", "seed 0", "more than once"])
@@ -238,7 +241,8 @@ def _corpus(tmp: Path) -> dict:
 
     sweep_case("sweep_seeds_not_int", ["--seeds", "a"], ["--seeds 'a'", "integers"])
     sweep_case("sweep_seeds_duplicate", ["--seeds", "1,1"], ["--seeds 1,1", "more than once"])
-    sweep_case("sweep_steps_0", ["--steps", "0"], ["--steps 0", "integer >= 1"])
+    sweep_case("sweep_steps_0", ["--steps", "0"], ["--steps 0", "integer in [1, 2147483647]"])
+    sweep_case("sweep_steps_2_31", ["--steps", "2147483648"], ["--steps 2147483648", "integer in [1, 2147483647]"])
     sweep_case("sweep_unknown_algo", ["--algos", "nope"], ["--algos nope", "unknown algorithm"])
     sweep_case("sweep_bad_layout", ["--layout", "fast"], ["--layout fast", "per_core"])
     sweep_case("sweep_workers_0", ["--workers", "0"], ["--workers 0"])

@@ -65,7 +65,7 @@ def test_a_config_with_a_bad_value_is_refused_like_the_option(tmp_path):
     (tmp_path / "config.json").write_text(json.dumps(cfg))
     with pytest.raises(DataError) as err:
         RunDir(tmp_path).configs()
-    assert str(err.value) == f"{tmp_path / 'config.json'}: --steps abc: expected an integer >= 1"
+    assert str(err.value) == f"{tmp_path / 'config.json'}: --steps abc: expected an integer in [1, 2147483647]"
     cfg["run"]["steps"], cfg["agent"]["actor_lr"] = 10, -1.0
     (tmp_path / "config.json").write_text(json.dumps(cfg))
     with pytest.raises(DataError, match="--actor-lr -1.0"):
