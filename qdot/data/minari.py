@@ -45,6 +45,15 @@ def _minari():
     return minari
 
 
+def require_arrow(what: str = "--format minari-arrow") -> None:
+    """Minari's Arrow data format needs pyarrow, which neither minari nor qdot[robotics] installs."""
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError as err:
+        raise DataError(f"{what}: Minari's Arrow data format needs the 'pyarrow' package, which cannot be "
+                        f"imported ({err}); install it with pip install pyarrow, or use --format minari") from None
+
+
 def read_metadata(root: Path) -> dict:
     """``metadata.json`` as a dict, plus ``env_id`` (the evaluation environment, see the docstring)."""
     root = Path(root)
@@ -252,6 +261,8 @@ def write_dataset(dataset_id: str, episodes, env_id: str, ref_min: float, ref_ma
     import gymnasium as gym
 
     minari = _minari()
+    if data_format == "arrow":
+        require_arrow(f"{Path(root) / dataset_id}: data format 'arrow'")
     name, kwargs = envs.split_env_id(env_id)
     env = envs.make_env(name)  # registers Gymnasium-Robotics when needed
     spec = gym.spec(name)

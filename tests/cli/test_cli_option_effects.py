@@ -237,3 +237,17 @@ def test_eval_interval_is_checked_before_a_dataset_is_made(tmp_path, data_dir, m
     parse_train(["--dataset", "antmaze-umaze-v2", "--steps-per-call", "4000"])
     parse_train(["--steps-per-call", "7000"])  # more than the interval: one call per evaluation
     assert not made and not (tmp_path / "w").exists()
+
+
+@pytest.mark.fast
+def test_minari_arrow_without_pyarrow_is_one_error_before_anything_is_made(tmp_path, monkeypatch, capsys):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pyarrow", None)  # import pyarrow now raises ImportError
+    with pytest.raises(SystemExit) as e:
+        main(["data", "make", "hopper-random-v5", "--size", "300", "--data-dir", str(tmp_path / "d"),
+              "--format", "minari-arrow"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("qdot: error: --format minari-arrow: Minari's Arrow data format needs the 'pyarrow' package")
+    assert len(err.splitlines()) == 1 and not (tmp_path / "d").exists()
