@@ -306,6 +306,13 @@ def cmd_table(argv: list[str]) -> None:
     a = _cli(TableArgs, argv, "qdot table")
     check_int("reps", a.reps, 1)
     check_int("bootstrap_seed", a.bootstrap_seed, 0, 2**32 - 1)  # numpy's legacy seed range
+    if a.rliable:  # before anything is written
+        from qdot.experiments.stats import require_rliable
+
+        try:
+            require_rliable()
+        except QdotError as err:
+            raise QdotError(f"{err}; or pass --no-rliable for the tables alone") from None
     md, tex = write_table(a.runs, a.out)
     print(md.read_text())
     print(f"wrote {md} and {tex}")

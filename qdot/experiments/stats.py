@@ -38,7 +38,8 @@ AGGREGATES = ("iqm", "mean", "median", "optimality_gap")
 TARGET = "qdot"
 
 
-def _rliable():
+def require_rliable():
+    """rliable's library and metrics modules, or one clear error naming the extra to install."""
     library = require("rliable.library", "experiments", "rliable statistics (qdot table, qdot plot profile)")
     return library, require("rliable.metrics", "experiments", "rliable statistics")
 
@@ -70,7 +71,7 @@ def score_matrices(paths) -> dict:
 
 
 def aggregate_func():
-    _, metrics = _rliable()
+    _, metrics = require_rliable()
     return lambda x: np.array([metrics.aggregate_iqm(x), metrics.aggregate_mean(x),
                                metrics.aggregate_median(x), metrics.aggregate_optimality_gap(x)])
 
@@ -78,7 +79,7 @@ def aggregate_func():
 def interval(score, func, reps: int, seed: int):
     """rliable's point estimate and stratified-bootstrap 95% CI of ``func`` on one algorithm's
     (runs x datasets) matrix (or a list of two, for paired statistics), reproducibly seeded."""
-    library, _ = _rliable()
+    library, _ = require_rliable()
     state = np.random.get_state()
     try:
         np.random.seed(seed)
@@ -90,7 +91,7 @@ def interval(score, func, reps: int, seed: int):
 
 def compute(paths, reps: int = 2000, seed: int = 0) -> dict:
     """The summary: aggregates with CIs per algorithm, P(Q-DOT > baseline), on score / 100."""
-    _, metrics = _rliable()
+    _, metrics = require_rliable()
     m = score_matrices(paths)
     func = aggregate_func()
     out = {"scale": "normalised score / 100", "bootstrap": {"reps": reps, "seed": seed, "method": "percentile",
@@ -145,7 +146,7 @@ def write_rliable(paths, out: str, reps: int = 2000, seed: int = 0) -> tuple[Pat
 
 def performance_profiles(paths, reps: int = 2000, seed: int = 0, taus=None):
     """(taus, {algo: profile}, {algo: (2, len(taus)) CI}) of the score distributions."""
-    library, _ = _rliable()
+    library, _ = require_rliable()
     m = score_matrices(paths)
     hi = max(1.0, max(float(s.max()) for s in m["scores"].values()))
     taus = np.linspace(min(0.0, min(float(s.min()) for s in m["scores"].values())), hi, 101) if taus is None else taus

@@ -251,3 +251,19 @@ def test_minari_arrow_without_pyarrow_is_one_error_before_anything_is_made(tmp_p
     err = capsys.readouterr().err.strip()
     assert err.startswith("qdot: error: --format minari-arrow: Minari's Arrow data format needs the 'pyarrow' package")
     assert len(err.splitlines()) == 1 and not (tmp_path / "d").exists()
+
+
+@pytest.mark.fast
+def test_table_without_rliable_says_so_before_writing(tmp_path, monkeypatch, capsys):
+    import sys
+
+    run = tmp_path / "runs" / "bc" / "s0"
+    run.mkdir(parents=True)
+    monkeypatch.setitem(sys.modules, "rliable", None)
+    monkeypatch.setitem(sys.modules, "rliable.library", None)
+    with pytest.raises(SystemExit) as e:
+        main(["table", str(tmp_path / "runs"), "--out", str(tmp_path / "out" / "t")])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert "the Python package 'rliable'" in err and err.endswith("or pass --no-rliable for the tables alone")
+    assert not (tmp_path / "out").exists()
