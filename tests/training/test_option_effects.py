@@ -185,3 +185,24 @@ def _run_record_ids(folder) -> set:
         sys.path.pop(0)
     (path,) = glob.glob(str(Path(folder) / "*.wandb"))
     return {rec.run.run_id for rec in _wandb_records(path) if rec.WhichOneof("record_type") == "run"}
+
+
+@pytest.mark.fast
+@pytest.mark.parametrize("env,mode,project", [({}, "offline", "qdot"),
+                                              ({"WANDB_MODE": "disabled", "WANDB_PROJECT": "p"}, "disabled", "p")])
+def test_wandb_is_offline_unless_wandb_mode_says_otherwise(tmp_path, monkeypatch, env, mode, project):
+    """README: W&B writes <workdir>/wandb offline unless WANDB_MODE is set; the project is
+    $WANDB_PROJECT or qdot; the run id is the one kept in <workdir>/wandb/run_id."""
+    wandb = pytest.importorskip("wandb")
+    from qdot.training.loggers import WandbLogger
+
+    for k in ("WANDB_MODE", "WANDB_PROJECT"):
+        monkeypatch.delenv(k, raising=False)
+    for k, v in env.items():
+        monkeypatch.setenv(k, v)
+    seen = {}
+    monkeypatch.setattr(wandb, "init", lambda **kw: seen.update(kw) or object())
+    WandbLogger(tmp_path / "run", {"a": 1})
+    assert (seen["mode"], seen["project"], seen["name"]) == (mode, project, "run")
+    assert seen["dir"] == str(tmp_path / "run" / "wandb")
+    assert seen["id"] == (tmp_path / "run" / "wandb" / "run_id").read_text().strip()
