@@ -221,10 +221,6 @@ def cmd_data(argv: list[str]) -> None:
         check_int("seed", a.seed, 0, MAX_SEED)
         if a.format not in ("d4rl", "minari", "minari-arrow"):
             raise DataError(f"--format {a.format!r}: expected d4rl, minari or minari-arrow")
-        if a.format == "minari-arrow":
-            from qdot.data.minari import require_arrow
-
-            require_arrow()  # before the D4RL-layout file is made (minutes)
         if a.format == "d4rl":
             print(make.make_dataset(a.dataset, a.data_dir, seed=a.seed, size=a.size, force=a.force))
         else:

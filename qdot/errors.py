@@ -41,3 +41,17 @@ def require(module: str, extra: str = "experiments", what: str = ""):
         who = f"{what} needs" if what else "this needs"
         raise QdotError(f"{who} the Python package '{module.split('.')[0]}', which cannot be imported ({err}); "
                         f"install it with pip install 'qdot[{extra}]'") from None
+
+
+def refuse_file_in_the_way(path, what: str, expected: str, error: type = None) -> None:
+    """Refuse a folder path that is, or lies under, a file: ``<what>: <file> is a file (expected <expected>)``.
+    The one check for --workdir, --root and the data folder (nothing could be made under a file)."""
+    from pathlib import Path
+
+    path = Path(path)
+    for p in (path, *path.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise (error or ConfigError)(f"{what}: {p} is a file (expected {expected})")
+            return
+

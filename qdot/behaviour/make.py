@@ -220,6 +220,8 @@ def make_minari_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Opt
 
     from qdot.data import minari as minari_io
 
+    if data_format == "arrow":
+        minari_io.require_arrow()  # before the D4RL-layout file is made (minutes)
     h5 = make_dataset(dataset_id, data_dir, seed, size, force, policy_root)
     with h5py.File(h5, "r") as f:
         arrays = {k: f[k][()] for k in ("observations", "actions", "next_observations", "rewards",

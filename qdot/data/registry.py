@@ -84,18 +84,14 @@ class DatasetSpec:
 def data_dir(override: Optional[str | Path] = None) -> Path:
     """The data folder: ``override`` (``--data-dir``), else ``$QDOT_DATA_DIR``, else ``~/.qdot/data``.
     Refused when it, or a folder above it, is a file (nothing could be read from or made in it)."""
-    from qdot.errors import DataError
+    from qdot.errors import DataError, refuse_file_in_the_way
 
     if override is not None:
         root, what = Path(override).expanduser(), f"--data-dir {override}"
     else:
         root = Path(os.environ.get(DATA_DIR_ENV, DEFAULT_DATA_DIR)).expanduser()
         what = f"${DATA_DIR_ENV} {root}" if os.environ.get(DATA_DIR_ENV) else f"the data folder {root}"
-    for p in (root, *root.parents):
-        if p.exists():
-            if not p.is_dir():
-                raise DataError(f"{what}: {p} is a file (expected a folder for the datasets)")
-            break
+    refuse_file_in_the_way(root, what, "a folder for the datasets", DataError)
     return root
 
 

@@ -32,7 +32,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Optional
 
-from qdot.errors import ConfigError
+from qdot.errors import ConfigError, refuse_file_in_the_way
 from qdot.training.rundir import is_locked
 from qdot.training.validate import MAX_STEPS, check_int, parse_seeds
 from qdot.xla import SINGLE_THREAD_XLA
@@ -149,12 +149,7 @@ def validate_sweep(cfg: SweepConfig) -> None:
         if a.startswith("--") and a[2:].partition("=")[0].replace("-", "_") in OWN_OPTIONS:
             raise ConfigError(f"train argument {a}: set by the sweep itself "
                               f"(use --algos, --datasets, --seeds, --steps or --root)")
-    root = Path(cfg.root)
-    for p in [root, *root.parents]:
-        if p.exists():
-            if not p.is_dir():
-                raise ConfigError(f"--root {cfg.root}: {p} is a file (expected a folder for the run directories)")
-            break
+    refuse_file_in_the_way(cfg.root, f"--root {cfg.root}", "a folder for the run directories")
 
 
 def jobs(cfg: SweepConfig) -> list[Job]:

@@ -20,7 +20,7 @@ import numpy as np
 
 from qdot import agents
 from qdot.data.loader import Dataset, load_dataset
-from qdot.errors import ConfigError, DataError
+from qdot.errors import ConfigError, DataError, refuse_file_in_the_way
 from qdot.training import checkpoint, evaluation, finite, loggers, loop, validate
 from qdot.training.config import RunConfig
 from qdot.training.progress import TrainingProgress
@@ -74,12 +74,7 @@ def _make_run_state(run: RunConfig, agent_config, dataset: Dataset, transitions)
 def _check_workdir(run: RunConfig, resume: bool) -> None:
     """Refuse a workdir that is (or lies under) a file, or that already holds a run, creating nothing."""
     workdir = Path(run.workdir)
-    for p in (workdir, *workdir.parents):
-        if p.exists():
-            if not p.is_dir():
-                raise ConfigError(f"--workdir {workdir}: {p} is a file (expected a directory, or a path "
-                                  f"that does not exist yet)")
-            break
+    refuse_file_in_the_way(workdir, f"--workdir {workdir}", "a directory, or a path that does not exist yet")
     if not resume and checkpoint.exists(workdir):
         raise DataError(f"{workdir}: already holds a run; continue it with `qdot train --resume {workdir}` "
                         f"or choose another --workdir")
