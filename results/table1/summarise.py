@@ -10,7 +10,8 @@ has the algorithm); Q-DOT's gain over IQL; AdvW against the best other algorithm
 medium-expert datasets; the alpha ablation; and, for every Q-DOT run on medium-replay (seed 0) whose
 checkpoint is kept, the correlation between trajectory return and mean transport distance; Q-DOT
 with and without ``--clip-transport`` on hopper-medium-v5 (the open question of clipping T); and the
-core-hours the finished runs took. Figures (skipped while they have no finished run to draw):
+core-hours the finished runs took; and qdot's runs against an independent implementation run on the
+same data and budget (``reference/``, from ``benchmarks/peers/d3rlpy_td3bc.py``). Figures (skipped while they have no finished run to draw):
 ``curves.png`` (score against steps, every dataset and algorithm), ``transport.png`` (trajectory return
 against mean transport distance, the paper's Figure 2) and ``alpha.png`` (the ablation, Figure 3).
 """
@@ -199,8 +200,39 @@ def clip_comparison(clip_root: Path, alpha_root: Path) -> dict:
     return out
 
 
+def reference_comparison(ref_root: Path, t: dict) -> dict:
+    """qdot's runs against an independent implementation on the same data and budget. ``ref_root``
+    holds ``<algo>-<peer>/<dataset>-s<seed>.jsonl`` from ``benchmarks/peers/d3rlpy_td3bc.py`` (a header
+    line, then one line per evaluation with ``normalized``). Per file: the peer's final and last-three
+    scores, qdot's run of the same algorithm, dataset and seed, and qdot's mean ± s.e. over its seeds."""
+    out = {}
+    for f in sorted(ref_root.glob("*-*/*-s*.jsonl")) if ref_root.exists() else []:
+        rows = [json.loads(x) for x in f.read_text().splitlines() if x.strip()]
+        if len(rows) < 2:
+            continue  # just started
+        head, evals = rows[0], [r["normalized"] for r in rows[1:]]
+        if not evals or rows[-1].get("step") != head.get("steps") or head.get("steps") != STEPS:
+            continue  # unfinished
+        algo, peer = f.parent.name.split("-", 1)
+        ds, seed = f.stem.rsplit("-s", 1)
+        cell = t["cells"].get((ds, algo))
+        same = None
+        if cell is not None and int(seed) in t["seeds"][(ds, algo)]:
+            i = t["seeds"][(ds, algo)].index(int(seed))
+            same = {m: cell[m][i] for m in ("final", "last3")}
+        out[f"{algo}|{peer}|{ds}|s{seed}"] = {
+            "algo": algo, "peer": peer, "dataset": ds, "seed": int(seed),
+            "peer_versions": {k: head[k] for k in ("d3rlpy", "torch", "gymnasium") if k in head},
+            "peer_score": {"final": evals[-1], "last3": float(np.mean(evals[-3:]))},
+            "qdot_same_seed": same,
+            "qdot_over_seeds": None if cell is None else
+            {m: dict(zip(("mean", "stderr"), mean_stderr(cell[m]))) | {"seeds": len(cell[m])}
+             for m in ("final", "last3")}}
+    return out
+
+
 def summary(t: dict, alpha_root: Path, runs_root: Path | None = None, transport: bool = True,
-            clip_root: Path | None = None) -> dict:
+            clip_root: Path | None = None, ref_root: Path | None = None) -> dict:
     cells = {f"{d}|{a}": {m: dict(zip(("mean", "stderr"), mean_stderr(v))) | {"seeds": len(v)}
                           for m, v in c.items()} for (d, a), c in t["cells"].items()}
     gain = {}
@@ -236,6 +268,7 @@ def summary(t: dict, alpha_root: Path, runs_root: Path | None = None, transport:
             "qdot_minus_iql": gain, "alpha": alpha,
             "advw_on_medium_expert": advw_me, "transport": moved,
             "clip_transport": clip_comparison(clip_root, alpha_root) if clip_root else {},
+            "reference": reference_comparison(ref_root, t) if ref_root else {},
             "core_hours": hours}
 
 
@@ -259,6 +292,18 @@ def render_ablations(s: dict) -> str:
                 frac = v["transport_outside_frac_last"]
                 out.append(f"| {names[k]} | {','.join(map(str, v['seeds']))} | {fmt(v['final'])} | {fmt(v['last3'])} | "
                            f"{'–' if frac is None else f'{frac:.3f}'} |")
+        out.append("")
+    if s.get("reference"):
+        out += ["### qdot against an independent implementation (same data, 100k steps)", "",
+                "| algorithm | dataset | seed | peer: final | peer: last three | qdot, same seed: final | "
+                "qdot, same seed: last three | qdot over seeds: last three |", "|---|---|---|---|---|---|---|---|"]
+        for v in s["reference"].values():
+            same, over = v["qdot_same_seed"], v["qdot_over_seeds"]
+            one = lambda m: "–" if same is None else f"{same[m]:.1f}"  # noqa: E731
+            spread = "–" if over is None else f"{fmt(over['last3'])} ({over['last3']['seeds']} seeds)"
+            out.append(f"| {ALGO_NAMES.get(v['algo'], v['algo'])} | {v['dataset']} | {v['seed']} | "
+                       f"{v['peer']} {v['peer_score']['final']:.1f} | {v['peer_score']['last3']:.1f} | "
+                       f"{one('final')} | {one('last3')} | {spread} |")
         out.append("")
     return "\n".join(out) + ("\n" if out else "")
 
@@ -332,7 +377,7 @@ def figures(runs_root: Path, alpha_root: Path, out: Path) -> list[Path]:
 
 def main() -> None:
     t = collect(HERE / "runs")
-    s = summary(t, HERE / "alpha", clip_root=HERE / "clip")
+    s = summary(t, HERE / "alpha", clip_root=HERE / "clip", ref_root=HERE / "reference")
     s["claims"] = claims(s)
     (HERE / "table.md").write_text(render(t, "md") + "\n" + render_ablations(s) + "\n" + render_paper())
     (HERE / "table.tex").write_text(render(t, "tex"))

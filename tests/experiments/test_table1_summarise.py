@@ -146,3 +146,34 @@ def test_claims_read_off_a_summary():
     assert f["largest_gain"]["dataset"] == "hopper-medium-v5" and f["alpha"]["best"] == "5.0" and "totals" not in f
     s["locomotion_total"]["last3"].pop("advw")
     assert "totals" not in S.claims(s)  # undecided until AdvW's column is complete
+
+
+@pytest.mark.fast
+def test_reference_comparison(tmp_path):
+    """A peer's evaluations (benchmarks/peers/d3rlpy_td3bc.py's JSON lines) beside qdot's run of the
+    same algorithm, dataset and seed and qdot's spread over seeds; unfinished peer files stay out."""
+    S = _module()
+    runs, ref = tmp_path / "runs", tmp_path / "reference" / "td3bc-d3rlpy"
+    ds = "hopper-medium-replay-v5"
+    for seed, ev in enumerate([[5.0, 10.0, 20.0, 30.0], [1.0, 2.0, 3.0, 6.0]]):
+        _run(runs, "td3bc", ds, seed, ev, rates=[100.0], eval_s=0.0)
+    ref.mkdir(parents=True)
+    head = {"dataset": ds + ".hdf5", "steps": 100_000, "seed": 1, "d3rlpy": "2.8.1"}
+    peer = [10.0, 12.0, 14.0, 19.0]
+    (ref / f"{ds}-s1.jsonl").write_text("\n".join(json.dumps(x) for x in [head] + [
+        {"step": 25_000 * (i + 1), "normalized": v} for i, v in enumerate(peer)]) + "\n")
+    (ref / "hopper-medium-v5-s0.jsonl").write_text("")  # just started
+    (ref / "walker2d-medium-v5-s0.jsonl").write_text(json.dumps(head) + "\n" + json.dumps(
+        {"step": 5000, "normalized": 50.0}) + "\n")  # unfinished
+    t = S.collect(runs)
+    c = S.reference_comparison(tmp_path / "reference", t)
+    assert list(c) == [f"td3bc|d3rlpy|{ds}|s1"]
+    v = c[f"td3bc|d3rlpy|{ds}|s1"]
+    assert v["peer_score"] == {"final": 19.0, "last3": pytest.approx(15.0)}
+    assert v["qdot_same_seed"] == {"final": 6.0, "last3": pytest.approx(11 / 3)}
+    assert v["qdot_over_seeds"]["last3"]["mean"] == pytest.approx((20.0 + 11 / 3) / 2)
+    assert v["qdot_over_seeds"]["last3"]["stderr"] == pytest.approx(np.std([20.0, 11 / 3], ddof=1) / np.sqrt(2))
+    s = S.summary(t, tmp_path / "alpha", runs, transport=False, ref_root=tmp_path / "reference")
+    assert s["reference"] == c
+    md = S.render_ablations(s).splitlines()
+    assert f"| TD3+BC | {ds} | 1 | d3rlpy 19.0 | 15.0 | 6.0 | 3.7 | 11.8 ± 8.2 (2 seeds) |" in md
