@@ -45,6 +45,11 @@ PAPER = {"bc": [42.6, 36.6, 55.2, 52.9, 18.1, 52.5, 75.3, 26.0, 107.5],
          "qdot": [47.9, 43.7, 89.6, 76.7, 97.4, 93.1, 83.0, 70.7, 110.3]}
 
 
+def spread(values) -> dict:
+    """Mean ± standard error over seeds, with the number of seeds."""
+    return dict(zip(("mean", "stderr"), mean_stderr(values))) | {"seeds": len(values)}
+
+
 def scores(run) -> dict:
     evals = [e for e in run.evaluations if e.get("normalized_score") is not None]
     return {"final": run.final["normalized_score"],
@@ -211,7 +216,7 @@ def reference_comparison(ref_root: Path, t: dict) -> dict:
         if len(rows) < 2:
             continue  # just started
         head, evals = rows[0], [r["normalized"] for r in rows[1:]]
-        if not evals or rows[-1].get("step") != head.get("steps") or head.get("steps") != STEPS:
+        if rows[-1].get("step") != head.get("steps") or head.get("steps") != STEPS:
             continue  # unfinished
         algo, peer = f.parent.name.split("-", 1)
         ds, seed = f.stem.rsplit("-s", 1)
@@ -226,15 +231,13 @@ def reference_comparison(ref_root: Path, t: dict) -> dict:
             "peer_score": {"final": evals[-1], "last3": float(np.mean(evals[-3:]))},
             "qdot_same_seed": same,
             "qdot_over_seeds": None if cell is None else
-            {m: dict(zip(("mean", "stderr"), mean_stderr(cell[m]))) | {"seeds": len(cell[m])}
-             for m in ("final", "last3")}}
+            {m: spread(cell[m]) for m in ("final", "last3")}}
     return out
 
 
 def summary(t: dict, alpha_root: Path, runs_root: Path | None = None, transport: bool = True,
             clip_root: Path | None = None, ref_root: Path | None = None) -> dict:
-    cells = {f"{d}|{a}": {m: dict(zip(("mean", "stderr"), mean_stderr(v))) | {"seeds": len(v)}
-                          for m, v in c.items()} for (d, a), c in t["cells"].items()}
+    cells = {f"{d}|{a}": {m: spread(v) for m, v in c.items()} for (d, a), c in t["cells"].items()}
     gain = {}
     for d in DATASETS:
         if (d, "qdot") in t["cells"] and (d, "iql") in t["cells"]:
@@ -244,8 +247,8 @@ def summary(t: dict, alpha_root: Path, runs_root: Path | None = None, transport:
     for r in find_runs([alpha_root]) if alpha_root.exists() else []:
         if r.final.get("steps") == STEPS:
             alpha.setdefault(str(r.config["agent"]["alpha"]), []).append(scores(r))
-    alpha = {k: {m: dict(zip(("mean", "stderr"), mean_stderr([x[m] for x in v]))) | {"seeds": len(v)}
-                 for m in ("final", "last3")} for k, v in sorted(alpha.items(), key=lambda kv: float(kv[0]))}
+    alpha = {k: {m: spread([x[m] for x in v]) for m in ("final", "last3")}
+             for k, v in sorted(alpha.items(), key=lambda kv: float(kv[0]))}
     mean = lambda d, a: float(np.mean(t["cells"][(d, a)]["final"])) if (d, a) in t["cells"] else None
     advw_me = {}
     for d in [d for d in DATASETS if d.endswith("medium-expert-v5")]:
@@ -300,10 +303,10 @@ def render_ablations(s: dict) -> str:
         for v in s["reference"].values():
             same, over = v["qdot_same_seed"], v["qdot_over_seeds"]
             one = lambda m: "–" if same is None else f"{same[m]:.1f}"  # noqa: E731
-            spread = "–" if over is None else f"{fmt(over['last3'])} ({over['last3']['seeds']} seeds)"
+            seeds_cell = "–" if over is None else f"{fmt(over['last3'])} ({over['last3']['seeds']} seeds)"
             out.append(f"| {ALGO_NAMES.get(v['algo'], v['algo'])} | {v['dataset']} | {v['seed']} | "
                        f"{v['peer']} {v['peer_score']['final']:.1f} | {v['peer_score']['last3']:.1f} | "
-                       f"{one('final')} | {one('last3')} | {spread} |")
+                       f"{one('final')} | {one('last3')} | {seeds_cell} |")
         out.append("")
     return "\n".join(out) + ("\n" if out else "")
 
