@@ -6,7 +6,7 @@
 Per dataset and algorithm, over the finished seeds: the final normalised score and the mean of the
 last three evaluations (steps 90k, 95k, 100k), each as mean ± standard error over seeds; per
 environment and in total, the sums of the per-dataset means (only where every dataset of the sum
-has the algorithm); Q-DOT's gain over IQL; AdvW against the best other algorithm on the
+has the algorithm with all three seeds); Q-DOT's gain over IQL, paired seed by seed; AdvW against the best other algorithm on the
 medium-expert datasets; the alpha ablation; and, for every Q-DOT run on medium-replay (seed 0) whose
 checkpoint is kept, the correlation between trajectory return and mean transport distance; Q-DOT
 with and without ``--clip-transport`` on hopper-medium-v5 (the open question of clipping T); and the
@@ -33,6 +33,8 @@ ENVS = ("halfcheetah", "hopper", "walker2d")
 KINDS = ("medium", "medium-replay", "medium-expert")
 DATASETS = [f"{e}-{k}-v5" for e in ENVS for k in KINDS]
 STEPS = 100_000
+#: Seeds per cell: a cell, a total or a gain is complete with this many.
+SEEDS = 3
 #: The paper's Table 1 (D4RL v2 datasets, 1M steps) for the algorithms run here, in DATASETS' order.
 #: The datasets differ (qdot generates v5 datasets with D4RL's recipe), so these are the reference
 #: the comparison is read against, not a target for the same numbers. Totals are summed from these
@@ -89,14 +91,14 @@ def render(t: dict, fmt: str) -> str:
                     continue
                 m, se = means[a]
                 n = len(t["cells"][(d, a)][metric])
-                s = f"{m:.1f}{pm}{se:.1f}" + ("" if n == 3 else f" ({n})")
+                s = f"{m:.1f}{pm}{se:.1f}" + ("" if n == SEEDS else f" ({n})")
                 row.append(bold(s) if m == best else s)
             rows.append(row)
         for label, group in [(f"{e} total", [d for d in DATASETS if d.startswith(e + "-")]) for e in ENVS] + \
                             [("locomotion total", DATASETS)]:
             vals = {}
             for a in algos:
-                if all((d, a) in t["cells"] for d in group):
+                if all(len(t["cells"].get((d, a), {}).get(metric, [])) == SEEDS for d in group):
                     vals[a] = sum(mean_stderr(t["cells"][(d, a)][metric])[0] for d in group)
             best = max(vals.values()) if vals else None
             rows.append([label] + [("–" if a not in vals else (bold(f"{vals[a]:.1f}") if vals[a] == best
@@ -167,11 +169,28 @@ def render_paper(fmt: str = "md") -> str:
     return "\n".join(lines) + "\n"
 
 
+def paired_gain(t: dict, d: str) -> dict | None:
+    """Q-DOT minus IQL on dataset ``d``, seed by seed over the seeds both have finished (the mean of
+    the per-seed differences; None without a common seed). ``complete``: all SEEDS seeds are in it,
+    so that only such gains decide the largest-gain claim (one seed against three is not a finding)."""
+    if (d, "qdot") not in t["cells"] or (d, "iql") not in t["cells"]:
+        return None
+    by_seed = {a: {s: {m: t["cells"][(d, a)][m][i] for m in ("final", "last3")}
+                   for i, s in enumerate(t["seeds"][(d, a)])} for a in ("qdot", "iql")}
+    common = sorted(set(by_seed["qdot"]) & set(by_seed["iql"]))
+    if not common:
+        return None
+    out = {m: float(np.mean([by_seed["qdot"][s][m] - by_seed["iql"][s][m] for s in common]))
+           for m in ("final", "last3")}
+    return out | {"seeds": common, "complete": len(common) == SEEDS}
+
+
 def totals(t: dict, metric: str = "final") -> dict:
-    """Locomotion totals (sums of per-dataset means) of the algorithms with every dataset finished."""
+    """Locomotion totals (sums of per-dataset means) of the algorithms with every dataset finished
+    over all SEEDS seeds (a column with a missing seed has no total yet)."""
     out = {}
     for a in {a for _, a in t["cells"]}:
-        if all((d, a) in t["cells"] for d in DATASETS):
+        if all(len(t["cells"].get((d, a), {}).get(metric, [])) == SEEDS for d in DATASETS):
             out[a] = float(sum(np.mean(t["cells"][(d, a)][metric]) for d in DATASETS))
     return dict(sorted(out.items()))
 
@@ -238,11 +257,7 @@ def reference_comparison(ref_root: Path, t: dict) -> dict:
 def summary(t: dict, alpha_root: Path, runs_root: Path | None = None, transport: bool = True,
             clip_root: Path | None = None, ref_root: Path | None = None) -> dict:
     cells = {f"{d}|{a}": {m: spread(v) for m, v in c.items()} for (d, a), c in t["cells"].items()}
-    gain = {}
-    for d in DATASETS:
-        if (d, "qdot") in t["cells"] and (d, "iql") in t["cells"]:
-            gain[d] = {m: float(np.mean(t["cells"][(d, "qdot")][m]) - np.mean(t["cells"][(d, "iql")][m]))
-                       for m in ("final", "last3")}
+    gain = {d: g for d in DATASETS if (g := paired_gain(t, d)) is not None}
     alpha = {}
     for r in find_runs([alpha_root]) if alpha_root.exists() else []:
         if r.final.get("steps") == STEPS:
@@ -317,7 +332,8 @@ def claims(s: dict, metric: str = "last3") -> dict:
 
     * totals: the locomotion totals of Q-DOT, IQL and AdvW and their order (the paper: Q-DOT > IQL >
       AdvW, 712.4 > 692.4 > 480.1);
-    * largest_gain: the dataset where Q-DOT leads IQL most (the paper: hopper-medium, +10.4);
+    * largest_gain: the dataset where Q-DOT leads IQL most (the paper: hopper-medium, +10.4), among
+      the datasets where both have all SEEDS seeds (the gain paired seed by seed, paired_gain);
     * advw_medium_expert: per environment, AdvW on medium-expert against AdvW on medium and the best
       other algorithm on medium-expert (the paper: AdvW falls below its own medium score on
       halfcheetah and hopper, 22.6 < 48.6 and 17.6 < 61.2, not on walker2d);
@@ -332,10 +348,11 @@ def claims(s: dict, metric: str = "last3") -> dict:
         out["totals"] = three | {"order": order, "paper_order": ["qdot", "iql", "advw"],
                                  "agrees": order == ["qdot", "iql", "advw"]}
     paper_gain = {d: PAPER["qdot"][i] - PAPER["iql"][i] for i, d in enumerate(DATASETS)}
-    if s["qdot_minus_iql"]:
-        d, g = max(((d, v[metric]) for d, v in s["qdot_minus_iql"].items()), key=lambda kv: kv[1])
+    complete = {d: v for d, v in s["qdot_minus_iql"].items() if v.get("complete")}
+    if complete:
+        d, g = max(((d, v[metric]) for d, v in complete.items()), key=lambda kv: kv[1])
         pd = max(paper_gain, key=paper_gain.get)
-        out["largest_gain"] = {"dataset": d, "gain": g, "datasets_compared": len(s["qdot_minus_iql"]),
+        out["largest_gain"] = {"dataset": d, "gain": g, "datasets_compared": len(complete),
                                "paper_dataset": pd, "paper_gain": round(paper_gain[pd], 1)}
     cell = lambda d, a: s["cells"].get(f"{d}|{a}", {}).get(metric, {}).get("mean")
     me = {}

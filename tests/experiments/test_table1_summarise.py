@@ -121,8 +121,10 @@ def test_claims_read_off_a_summary():
              "halfcheetah-medium-expert-v5|bc": m(30.0), "halfcheetah-medium-expert-v5|qdot": m(80.0),
              "walker2d-medium-expert-v5|advw": m(90.0), "walker2d-medium-v5|advw": m(70.0)}
     s = {"locomotion_total": {"last3": {"qdot": 500.0, "iql": 520.0, "advw": 300.0, "bc": 400.0}, "final": {}},
-         "qdot_minus_iql": {"hopper-medium-v5": {"last3": 3.0, "final": 9.0},
-                            "walker2d-medium-v5": {"last3": 7.5, "final": 1.0}},
+         "qdot_minus_iql": {"hopper-medium-v5": {"last3": 3.0, "final": 9.0, "complete": True},
+                            "walker2d-medium-v5": {"last3": 7.5, "final": 1.0, "complete": True},
+                            # one seed against one: larger, but it does not decide the claim
+                            "hopper-medium-replay-v5": {"last3": 50.0, "final": 50.0, "complete": False}},
          "cells": cells,
          "transport": [{"dataset": "hopper-medium-replay-v5", "pearson_r": -0.5, "distance_low_quarter": 0.3,
                         "distance_high_quarter": 0.1},
@@ -177,3 +179,40 @@ def test_reference_comparison(tmp_path):
     assert s["reference"] == c
     md = S.render_ablations(s).splitlines()
     assert f"| TD3+BC | {ds} | 1 | d3rlpy 19.0 | 15.0 | 6.0 | 3.7 | 11.8 ± 8.2 (2 seeds) |" in md
+
+
+@pytest.mark.fast
+def test_gain_is_paired_by_seed_and_totals_need_every_seed(tmp_path):
+    """Q-DOT minus IQL is the mean of per-seed differences over the seeds both finished; a gain from
+    fewer than three common seeds is marked incomplete and left out of the largest-gain claim; a
+    column with a dataset short of a seed gets no environment or locomotion total."""
+    S = _module()
+    runs = tmp_path / "runs"
+    hm, hmr = "hopper-medium-v5", "hopper-medium-replay-v5"
+    for seed, (q, i) in enumerate([(50.0, 40.0), (60.0, 58.0), (70.0, 71.0)]):
+        _run(runs, "qdot", hm, seed, [q - 10, q - 5, q], rates=[100.0], eval_s=0.0)
+        _run(runs, "iql", hm, seed, [i, i, i], rates=[100.0], eval_s=0.0)
+    _run(runs, "iql", hmr, 0, [10.0, 10.0, 10.0], rates=[100.0], eval_s=0.0)  # IQL seed 0 only
+    for seed in (1, 2):  # Q-DOT also has seeds 1 and 2, which IQL lacks there
+        _run(runs, "qdot", hmr, seed, [90.0, 90.0, 90.0], rates=[100.0], eval_s=0.0)
+    _run(runs, "qdot", hmr, 0, [30.0, 30.0, 30.0], rates=[100.0], eval_s=0.0)
+    for ds in S.DATASETS:  # BC on every dataset, but walker2d-medium-expert with two seeds
+        for seed in range(2 if ds == "walker2d-medium-expert-v5" else 3):
+            _run(runs, "bc", ds, seed, [1.0, 2.0, 3.0], rates=[100.0], eval_s=0.0)
+    t = S.collect(runs)
+    s = S.summary(t, tmp_path / "alpha", runs, transport=False)
+    g = s["qdot_minus_iql"]
+    # hopper-medium: (50-40 + 60-58 + 70-71) / 3 final; last three: (45-40 + 55-58 + 65-71) / 3
+    assert g[hm]["final"] == pytest.approx(11.0 / 3) and g[hm]["last3"] == pytest.approx(-4.0 / 3)
+    assert g[hm]["seeds"] == [0, 1, 2] and g[hm]["complete"] is True
+    # hopper-medium-replay: seed 0 only (30 - 10), not Q-DOT's three-seed mean (70) minus IQL's 10
+    assert g[hmr] == {"final": 20.0, "last3": 20.0, "seeds": [0], "complete": False}
+    c = S.claims(s, "final")
+    assert c["largest_gain"]["dataset"] == hm and c["largest_gain"]["datasets_compared"] == 1
+    assert "bc" not in s["locomotion_total"]["final"] and "totals" not in c
+    md = S.render(t, "md").splitlines()
+    row = lambda label: next(x for x in md if x.startswith(f"| {label} "))  # noqa: E731
+    bc = ["BC" == h.strip() for h in row("dataset").split("|")].index(True)
+    assert row("hopper total").split("|")[bc].strip() == "**9.0**"  # 3 datasets x final 3.0, the only total
+    assert row("walker2d total").split("|")[bc].strip() == "–"
+    assert row("locomotion total").split("|")[bc].strip() == "–"
