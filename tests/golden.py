@@ -87,8 +87,17 @@ def dataset_hashes() -> dict:
     return out
 
 
+def versions() -> dict:
+    """The installed versions of the packages ``constraints.txt`` pins (the hashes depend on them)."""
+    from importlib.metadata import version
+
+    pins = (Path(__file__).resolve().parents[1] / "constraints.txt").read_text().splitlines()
+    names = [line.split("==")[0].strip() for line in pins if "==" in line and not line.startswith("#")]
+    return {n: version(n) for n in names}
+
+
 def current() -> dict:
-    return {"agents": agent_hashes(), "datasets": dataset_hashes()}
+    return {"agents": agent_hashes(), "datasets": dataset_hashes(), "versions": versions()}
 
 
 if __name__ == "__main__":

@@ -27,5 +27,26 @@ def hashes():
 def test_matches_the_recorded_hashes(hashes, kind):
     golden = json.loads((HERE / "golden.json").read_text())
     changed = {k: (golden[kind].get(k), v) for k, v in hashes[kind].items() if golden[kind].get(k) != v}
-    assert not changed, f"{kind} changed bit for bit: {sorted(changed)}; if meant, run tests/golden.py --update"
+    drift = {k: (golden["versions"].get(k), v) for k, v in hashes["versions"].items() if golden["versions"].get(k) != v}
+    assert not changed, (f"{kind} changed bit for bit: {sorted(changed)}; "
+                         + (f"installed versions differ from the recorded ones (recorded, installed): {drift}; "
+                            "install with -c constraints.txt" if drift else "if meant, run tests/golden.py --update"))
     assert set(hashes[kind]) == set(golden[kind])
+
+
+def _pins(text: str) -> dict:
+    return dict(line.split("==") for line in text.splitlines() if "==" in line and not line.startswith("#"))
+
+
+@pytest.mark.fast
+def test_the_pins_agree():
+    """constraints.txt pins what golden.json was recorded with; pyproject.toml pins the same MuJoCo (it
+    decides the generated data); the README's commands and CI install with the constraints."""
+    root = HERE.parent
+    pins = _pins((root / "constraints.txt").read_text())
+    assert json.loads((HERE / "golden.json").read_text())["versions"] == pins
+    deps = (root / "pyproject.toml").read_text()
+    assert f'"mujoco=={pins["mujoco"]}"' in deps
+    readme = (root / "README.md").read_text().split("```bash", 1)[1].split("```", 1)[0]
+    assert readme.count("-c constraints.txt") == 2  # the setup command and the test command
+    assert "-c constraints.txt" in (root / ".ci" / "run").read_text()
