@@ -45,6 +45,8 @@ def test_the_pins_agree():
     root = HERE.parent
     pins = _pins((root / "constraints.txt").read_text())
     assert json.loads((HERE / "golden.json").read_text())["versions"] == pins
+    from qdot.training.provenance import PACKAGES  # every run records the versions of the same packages
+    assert set(PACKAGES) == set(pins)
     deps = (root / "pyproject.toml").read_text()
     assert f'"mujoco=={pins["mujoco"]}"' in deps
     readme = (root / "README.md").read_text().split("```bash", 1)[1].split("```", 1)[0]

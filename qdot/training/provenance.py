@@ -25,12 +25,30 @@ def git_commit(where: Path = Path(__file__).resolve().parent) -> str:
     return commit + ("-dirty" if dirty else "")
 
 
+#: The packages whose versions decide a run's numbers (constraints.txt pins them): recorded with it.
+PACKAGES = ("jax", "jaxlib", "numpy", "mujoco", "gymnasium", "flax", "optax", "ott-jax", "h5py")
+
+
+def package_versions() -> dict:
+    """Installed version of each of PACKAGES (None where one is not installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for name in PACKAGES:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = None
+    return out
+
+
 def machine() -> dict:
     import jax
 
     return {"host": platform.node(), "processor": platform.processor() or platform.machine(),
             "cpus": os.cpu_count(), "jax_backend": jax.default_backend(),
-            "devices": [str(d) for d in jax.devices()], "jax": jax.__version__}
+            "devices": [str(d) for d in jax.devices()], "jax": jax.__version__,
+            "packages": package_versions()}
 
 
 def provenance(command: Optional[str] = None) -> dict:

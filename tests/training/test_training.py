@@ -52,6 +52,9 @@ def test_cli_trains_and_evaluates_in_mujoco(hopper_random, tmp_path, capsys, alg
                 "commit", "machine", "command"):
         assert key in final
     assert final["steps"] == 300 and final["seed"] == 1 and final["algo"] == algo
+    from importlib.metadata import version
+    assert final["machine"]["packages"]["mujoco"] == version("mujoco")  # the physics the run saw
+    assert final["machine"]["packages"]["jax"] == version("jax")
     evals = [json.loads(x) for x in (run / "evaluations.jsonl").read_text().splitlines()]
     assert [e["step"] for e in evals] == [150, 300]
     assert all(len(e["returns"]) == 2 for e in evals)
