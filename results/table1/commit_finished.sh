@@ -9,6 +9,8 @@ for f in $(find results/table1/runs results/table1/alpha results/table1/clip -na
   if ! git ls-files --error-unmatch "$d/final.json" >/dev/null 2>&1; then
     case "$d" in
       results/table1/runs/qdot/*-medium-replay-v5/default/s0) git add -f "$d/checkpoint.msgpack"; paths+=("$d/checkpoint.msgpack") ;;
+      # IQL's collapse on walker2d-medium-expert, read by results/table1/probe_walker2d_me.py
+      results/table1/runs/iql/walker2d-medium-expert-v5/default/s2) git add -f "$d/checkpoint.msgpack"; paths+=("$d/checkpoint.msgpack") ;;
       *) rm -f "$d/checkpoint.msgpack" ;;
     esac
     for x in "$d"/*; do paths+=("$x"); done
