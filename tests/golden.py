@@ -88,12 +88,11 @@ def dataset_hashes() -> dict:
 
 
 def versions() -> dict:
-    """The installed versions of the packages ``constraints.txt`` pins (the hashes depend on them)."""
-    from importlib.metadata import version
+    """The installed versions of the packages ``constraints.txt`` pins (the hashes depend on them);
+    the same set every run records (``test_the_pins_agree`` checks that the two agree)."""
+    from qdot.training.provenance import package_versions
 
-    pins = (Path(__file__).resolve().parents[1] / "constraints.txt").read_text().splitlines()
-    names = [line.split("==")[0].strip() for line in pins if "==" in line and not line.startswith("#")]
-    return {n: version(n) for n in names}
+    return package_versions()
 
 
 def current() -> dict:
