@@ -11,7 +11,7 @@ medium-expert datasets; the alpha ablation; and, for every Q-DOT run on medium-r
 checkpoint is kept, the correlation between trajectory return and mean transport distance; Q-DOT
 with and without ``--clip-transport`` on hopper-medium-v5 (the open question of clipping T); and the
 core-hours the finished runs took; and qdot's runs against an independent implementation run on the
-same data and budget (``reference/``, from ``benchmarks/peers/d3rlpy_td3bc.py``). Figures (skipped while they have no finished run to draw):
+same data and budget (``reference/``, from ``benchmarks/peers/d3rlpy_scores.py``). Figures (skipped while they have no finished run to draw):
 ``curves.png`` (score against steps, every dataset and algorithm), ``transport.png`` (trajectory return
 against mean transport distance, the paper's Figure 2) and ``alpha.png`` (the ablation, Figure 3).
 """
@@ -226,7 +226,7 @@ def clip_comparison(clip_root: Path, alpha_root: Path) -> dict:
 
 def reference_comparison(ref_root: Path, t: dict) -> dict:
     """qdot's runs against an independent implementation on the same data and budget. ``ref_root``
-    holds ``<algo>-<peer>/<dataset>-s<seed>.jsonl`` from ``benchmarks/peers/d3rlpy_td3bc.py`` (a header
+    holds ``<algo>-<peer>/<dataset>-s<seed>.jsonl`` from ``benchmarks/peers/d3rlpy_scores.py`` (a header
     line, then one line per evaluation with ``normalized``). Per file: the peer's final and last-three
     scores, qdot's run of the same algorithm, dataset and seed, and qdot's mean ± s.e. over its seeds."""
     out = {}

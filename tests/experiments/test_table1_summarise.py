@@ -152,7 +152,7 @@ def test_claims_read_off_a_summary():
 
 @pytest.mark.fast
 def test_reference_comparison(tmp_path):
-    """A peer's evaluations (benchmarks/peers/d3rlpy_td3bc.py's JSON lines) beside qdot's run of the
+    """A peer's evaluations (benchmarks/peers/d3rlpy_scores.py's JSON lines) beside qdot's run of the
     same algorithm, dataset and seed and qdot's spread over seeds; unfinished peer files stay out."""
     S = _module()
     runs, ref = tmp_path / "runs", tmp_path / "reference" / "td3bc-d3rlpy"
