@@ -336,7 +336,8 @@ def claims(s: dict, metric: str = "last3") -> dict:
       the datasets where both have all SEEDS seeds (the gain paired seed by seed, paired_gain);
     * advw_medium_expert: per environment, AdvW on medium-expert against AdvW on medium and the best
       other algorithm on medium-expert (the paper: AdvW falls below its own medium score on
-      halfcheetah and hopper, 22.6 < 48.6 and 17.6 < 61.2, not on walker2d);
+      halfcheetah and hopper, 22.6 < 48.6 and 17.6 < 61.2, not on walker2d), with the number of
+      AdvW seeds it rests on and whether that is all SEEDS;
     * transport: per medium-replay dataset, whether low-return trajectories move further (negative
       Pearson r, and the low quarter's mean distance above the high quarter's);
     * alpha: the best alpha of the ablation (the paper uses 20)."""
@@ -362,7 +363,9 @@ def claims(s: dict, metric: str = "last3") -> dict:
             continue
         others = {a: cell(d_me, a) for a in PAPER if a != "advw" and cell(d_me, a) is not None}
         best = max(others, key=others.get) if others else None
-        me[e] = {"advw_medium_expert": cell(d_me, "advw"), "advw_medium": cell(d_m, "advw"),
+        n = s["cells"][f"{d_me}|advw"][metric]["seeds"]
+        me[e] = {"advw_medium_expert": cell(d_me, "advw"), "advw_seeds": n, "complete": n == SEEDS,
+                 "advw_medium": cell(d_m, "advw"),
                  "below_own_medium": None if cell(d_m, "advw") is None else cell(d_me, "advw") < cell(d_m, "advw"),
                  "best_other": best, "best_other_score": others.get(best)}
     if me:

@@ -116,10 +116,10 @@ def test_claims_read_off_a_summary():
     """Each of the paper's claims from a hand-made summary: the totals' order, the largest Q-DOT
     gain, AdvW on medium-expert against its own medium score, transport, the best alpha."""
     S = _module()
-    m = lambda v: {"last3": {"mean": v}, "final": {"mean": v + 1}}
+    m = lambda v, n=3: {"last3": {"mean": v, "seeds": n}, "final": {"mean": v + 1, "seeds": n}}
     cells = {"halfcheetah-medium-expert-v5|advw": m(20.0), "halfcheetah-medium-v5|advw": m(40.0),
              "halfcheetah-medium-expert-v5|bc": m(30.0), "halfcheetah-medium-expert-v5|qdot": m(80.0),
-             "walker2d-medium-expert-v5|advw": m(90.0), "walker2d-medium-v5|advw": m(70.0)}
+             "walker2d-medium-expert-v5|advw": m(90.0, 1), "walker2d-medium-v5|advw": m(70.0)}
     s = {"locomotion_total": {"last3": {"qdot": 500.0, "iql": 520.0, "advw": 300.0, "bc": 400.0}, "final": {}},
          "qdot_minus_iql": {"hopper-medium-v5": {"last3": 3.0, "final": 9.0, "complete": True},
                             "walker2d-medium-v5": {"last3": 7.5, "final": 1.0, "complete": True},
@@ -139,6 +139,7 @@ def test_claims_read_off_a_summary():
     hc, w = c["advw_medium_expert"]["halfcheetah"], c["advw_medium_expert"]["walker2d"]
     assert hc["below_own_medium"] is True and hc["best_other"] == "qdot" and hc["best_other_score"] == 80.0
     assert w["below_own_medium"] is False and w["best_other"] is None
+    assert (hc["advw_seeds"], hc["complete"], w["advw_seeds"], w["complete"]) == (3, True, 1, False)
     assert "hopper" not in c["advw_medium_expert"]
     assert c["transport"]["hopper-medium-replay-v5"]["low_return_moved_further"] is True
     assert c["transport"]["halfcheetah-medium-replay-v5"]["low_return_moved_further"] is False
