@@ -14,8 +14,9 @@
 # the runs use (a worktree checked out at a fixed commit, so that edits in progress elsewhere never
 # reach a run; default: this checkout). PARTS: which of probe (IQL on hopper-medium-v5 only), clip (Q-DOT --clip-transport
 # on hopper-medium-v5), transport (Q-DOT on medium-replay, seed 0), grid (BC, 10%BC, TD3+BC, IQL, Q-DOT), alpha
-# (the ablation) and advw (AdvW's column) to run, in that order (default: all three). The datasets
-# must exist (`qdot data make ID`).
+# (the ablation) and advw (AdvW's column) to run, in that order (default: all three). ADVW_DATASETS:
+# the comma-separated datasets of the advw part (default: all nine), so that two cores can share
+# AdvW's column on disjoint datasets. The datasets must exist (`qdot data make ID`).
 set -u
 cd "$(dirname "$0")/../.."
 ROOT=$PWD/results/table1
@@ -42,7 +43,7 @@ for part in $PARTS; do
       --seeds 0 --root "$ROOT/runs" ;;
     grid) sweep --algos bc,pbc,td3bc,iql,qdot --datasets "$DATASETS" --root "$ROOT/runs" ;;
     alpha) sweep --algos qdot --datasets hopper-medium-v5 --grid alpha=1,5,20,100 --root "$ROOT/alpha" ;;
-    advw) sweep --algos advw --datasets "$DATASETS" --root "$ROOT/runs" ;;
+    advw) sweep --algos advw --datasets "${ADVW_DATASETS:-$DATASETS}" --root "$ROOT/runs" ;;
     *) echo "run.sh: PARTS: unknown part '$part' (expected probe, clip, transport, grid, alpha or advw)" >&2; exit 2 ;;
   esac
 done
