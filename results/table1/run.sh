@@ -16,7 +16,8 @@
 # on hopper-medium-v5), transport (Q-DOT on medium-replay, seed 0), grid (BC, 10%BC, TD3+BC, IQL, Q-DOT), alpha
 # (the ablation) and advw (AdvW's column) to run, in that order (default: all three). ADVW_DATASETS:
 # the comma-separated datasets of the advw part (default: all nine), so that two cores can share
-# AdvW's column on disjoint datasets. The datasets must exist (`qdot data make ID`).
+# AdvW's column on disjoint datasets. SEEDS: the comma-separated seeds of every part (default 0,1,2),
+# so that two cores can also share one dataset's seeds. The datasets must exist (`qdot data make ID`).
 set -u
 cd "$(dirname "$0")/../.."
 ROOT=$PWD/results/table1
@@ -27,7 +28,7 @@ PARTS=${PARTS:-grid alpha advw}
 DATASETS=$(for e in halfcheetah hopper walker2d; do for k in medium medium-replay medium-expert; do
   printf '%s,' "$e-$k-v5"; done; done | sed 's/,$//')
 sweep() { (cd "$SRC" && PYTHONPATH="$SRC" "$PY" -m qdot.cli sweep --layout per_core --cores "$CORES" \
-  --seeds 0,1,2 --steps 100000 "$@"); }
+  --seeds "${SEEDS:-0,1,2}" --steps 100000 "$@"); }
 for part in $PARTS; do
   case $part in
     # cheapest first; AdvW last (its step is the slowest)
