@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import qdot
-from qdot.agents import qdot as qdot_agent
+from qdot.agents import losses, qdot as qdot_agent
 
 ROOT = Path("results/table1/probe_me")
 DATASET = sys.argv[1] if len(sys.argv) > 1 else "halfcheetah-medium-expert-v5"
@@ -57,7 +57,7 @@ for name, idx in parts.items():
     v = v_fn(s)
     t = np.asarray(qdot_agent.transport_actions(ag, jnp.asarray(s), jnp.asarray(a)))
     adv_a, adv_t = q_fn(s, a) - v, q_fn(s, t) - v
-    w_i, w_q = np.minimum(np.exp(BETA * adv_a), MAX_W), np.minimum(np.exp(BETA * adv_t), MAX_W)
+    w_i, w_q = (np.asarray(losses.awr_weights(jnp.asarray(x), BETA, MAX_W)) for x in (adv_a, adv_t))
     rows[name] = dict(n=len(idx), w_i=w_i.sum(), w_q=w_q.sum(), dist_t=np.linalg.norm(t - a, axis=1).mean(),
                       gain_t=(adv_t - adv_a).mean(), adv_a=adv_a.mean(), adv_t=adv_t.mean(),
                       clip_i=(w_i >= MAX_W).mean(), clip_q=(w_q >= MAX_W).mean())
