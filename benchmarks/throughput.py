@@ -345,6 +345,12 @@ def _commit_note(res: dict) -> list[str]:
             "JSON names each).", ""]
 
 
+def _rate(x: float) -> str:
+    """Updates per second for the tables: whole numbers from 100 up, three significant digits below
+    (CQL and DT run at a few updates per second on a CPU, where '7' would hide a 15% difference)."""
+    return f"{x:.0f}" if x >= 100 else f"{x:.3g}"
+
+
 def to_markdown(res: dict) -> str:
     peak = res["matmul_peak_gflops"]
     lines = [f"# Throughput (commit `{res['commit'][:10]}`, {res['machine']['cpus']} CPUs, "
@@ -366,7 +372,7 @@ def to_markdown(res: dict) -> str:
     for r in res["rows"]:
         gf = r["flops_per_update"] / 1e9
         layout_peak = (res["matmul_peak_single_thread_gflops"] * r["processes"]) if "processes" in r else peak
-        lines.append(f"| {r['algo']} | {r['shape']} | {r['layout']} | {r['updates_per_s']:.0f} | {gf:.3f} | "
+        lines.append(f"| {r['algo']} | {r['shape']} | {r['layout']} | {_rate(r['updates_per_s'])} | {gf:.3f} | "
                      f"{100 * r['updates_per_s'] * gf / layout_peak:.0f}% | "
                      + (f"{r['eval_s']:.2f} | {100 * r['eval_share']:.1f}% |" if "eval_share" in r else "| |"))
     if res.get("scaling"):
@@ -374,7 +380,7 @@ def to_markdown(res: dict) -> str:
                   "| algo | batch | hidden | dataset | updates/s | ms/update |", "|---|---:|---:|---:|---:|---:|"]
         for r in res["scaling"]:
             lines.append(f"| {r['algo']} | {r['batch']} | {r['hidden']} | {r['n_data']:,} | "
-                         f"{r['updates_per_s']:.0f} | {1000 / r['updates_per_s']:.2f} |")
+                         f"{_rate(r['updates_per_s'])} | {1000 / r['updates_per_s']:.2f} |")
     if res.get("peer"):
         lines += ["", "## Peer: d3rlpy (PyTorch, synthetic data of the same shapes and batch)", ""]
         for name, p in res["peer"].items():
@@ -382,7 +388,7 @@ def to_markdown(res: dict) -> str:
             if "updates_per_s" in p:
                 ours = next((r["updates_per_s"] for r in res["rows"]
                              if r["algo"] == algo and r["shape"] == shape and r["layout"] == "all_cores"), None)
-                ratio = f"; qdot {algo.upper()} {ours:.0f}: ratio {ours / p['updates_per_s']:.2f}x" if ours else ""
+                ratio = f"; qdot {algo.upper()} {_rate(ours)}: ratio {ours / p['updates_per_s']:.2f}x" if ours else ""
                 lines.append(f"- {algo.upper()} {shape}: d3rlpy {p['updates_per_s']:.1f} updates/s at batch "
                              f"{p.get('batch')} (torch {p.get('torch')}, d3rlpy {p.get('d3rlpy')}){ratio}")
             else:

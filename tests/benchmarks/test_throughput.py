@@ -52,3 +52,19 @@ def test_peer_lines_per_algorithm():
     assert "- CQL hopper: d3rlpy 50.0 updates/s" in md and "qdot CQL 100: ratio 2.00x" in md
     assert "- DT hopper: d3rlpy 20.0 updates/s at batch 64" in md  # no qdot DT row: no ratio
     assert "- CQL halfcheetah: d3rlpy not measured (failed)" in md
+
+
+@pytest.mark.fast
+def test_slow_rates_keep_three_digits():
+    """CQL and DT run at a few updates/s on a CPU: the table must not round 7.36 and 8.13 to 7 and 8."""
+    T = _throughput()
+    assert [T._rate(x) for x in (7.3576, 8.1265, 42.04, 222.4, 1553.2)] == ["7.36", "8.13", "42", "222", "1553"]
+    res = {"commit": "0" * 40, "command": "throughput.py", "matmul_peak_gflops": 100.0,
+           "matmul_peak_single_thread_gflops": 50.0,
+           "machine": {"cpus": 2, "backend": "cpu", "jax": jax.__version__},
+           "rows": [{"algo": "cql", "shape": "hopper", "layout": "all_cores", "updates_per_s": 7.3576,
+                     "flops_per_update": 13.5e9}],
+           "peer": {"cql:hopper": {"updates_per_s": 6.3739, "batch": 256}}}
+    md = T.to_markdown(res)
+    assert "| cql | hopper | all_cores | 7.36 | 13.500 | 99% |" in md
+    assert "qdot CQL 7.36: ratio 1.15x" in md
