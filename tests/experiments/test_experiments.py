@@ -1,4 +1,5 @@
-"""Sweeps (local pool and a real local Ray instance), the results table and the figures."""
+"""Sweeps (the local pool; a real local Ray instance is in test_option_effects_sweep.py, so that one
+Ray start serves both), the results table and the figures."""
 
 import json
 from pathlib import Path
@@ -45,23 +46,6 @@ def test_sweep_runs_every_point_then_skips_and_resumes(sweeps):
     assert (victim / "final.json").exists() and (victim / "evaluations.jsonl").read_text() == before
     cfg = json.loads((victim / "config.json").read_text())
     assert cfg["agent"]["alpha"] == 50.0 and cfg["run"]["seed"] == 0
-
-
-@pytest.mark.slow
-def test_sweep_on_a_local_ray_instance(sweeps, tmp_path):
-    ray = pytest.importorskip("ray")
-    root, _, _ = sweeps
-    data = next(root.glob("data/generated/*.hdf5"))
-    cfg = SweepConfig(algos="bc", datasets=str(data), seeds="0,1", root=str(tmp_path / "ray"), steps=50,
-                      train_args=("--eval-interval", "50", "--eval-episodes", "1", "--steps-per-call", "50",
-                                  "--hidden-dims", "32", "32"), ray_address="local")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    try:
-        out = run_sweep(cfg, log=lambda m: None)
-    finally:
-        ray.shutdown()
-    assert out["ran"] == 2 and out["failed"] == 0
-    assert sorted(r.seed for r in find_runs([tmp_path / "ray"])) == [0, 1]
 
 
 @pytest.mark.fast

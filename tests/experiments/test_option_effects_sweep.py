@@ -54,8 +54,8 @@ def test_per_core_layout_runs_every_process_single_threaded(tmp_path, monkeypatc
 
 @pytest.mark.slow
 def test_ray_address_runs_the_sweep_on_ray_not_the_local_pool(tmp_path, monkeypatch, capsys):
-    """`qdot sweep --ray-address local` with the local pool made to fail: the one tiny run can only
-    finish through Ray."""
+    """`qdot sweep --ray-address local` on a real local Ray instance, with the local pool made to fail:
+    the two tiny runs (seeds 0 and 1) can only finish through Ray, as two Ray tasks."""
     ray = pytest.importorskip("ray")
     data = tmp_path / "d.hdf5"
     write_d4rl(data, n=200)
@@ -65,9 +65,9 @@ def test_ray_address_runs_the_sweep_on_ray_not_the_local_pool(tmp_path, monkeypa
 
     monkeypatch.setattr(sweep, "_run_local", no_local_pool)
     monkeypatch.setattr(sweep, "ThreadPoolExecutor", no_local_pool)
-    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
-        main(["sweep", "--algos", "bc", "--datasets", str(data), "--seeds", "0", "--steps", "10",
+        main(["sweep", "--algos", "bc", "--datasets", str(data), "--seeds", "0,1", "--steps", "10",
               "--root", str(tmp_path / "ray"), "--ray-address", "local", "--",
               "--env-id", "Hopper-v5", "--eval-interval", "10", "--eval-episodes", "1", "--steps-per-call", "10",
               "--hidden-dims", "8", "8"])
@@ -76,9 +76,9 @@ def test_ray_address_runs_the_sweep_on_ray_not_the_local_pool(tmp_path, monkeypa
     lines = capsys.readouterr().out.splitlines()
     assert any(ln.endswith("ray local") for ln in lines), lines
     out = json.loads(lines[-1])
-    assert (out["jobs"], out["ran"], out["failed"]) == (1, 1, 0)
-    (run,) = find_runs([tmp_path / "ray"])
-    assert run.seed == 0 and run.final["steps"] == 10
+    assert (out["jobs"], out["ran"], out["failed"]) == (2, 2, 0)
+    runs = find_runs([tmp_path / "ray"])
+    assert sorted(r.seed for r in runs) == [0, 1] and all(r.final["steps"] == 10 for r in runs)
 
 
 def _fake_runs(root):
