@@ -140,6 +140,9 @@ def make_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[i
     recipe = registry.recipe_of(dataset_id)
     if kind == "medium-expert":  # medium followed by expert: reuse (or make) the two cached files
         env_name = dataset_id.split("-")[0]
+        if recipe == "d4rl":  # refuse before simulating the medium half when the expert is not shipped
+            for which in ("medium", "expert"):
+                shipped.require(spec.env_id, which, Path(policy_root), recipe)
         parts = [make_dataset(recipes.dataset_id(env_name, k, recipe), data_dir, seed, size, force, policy_root,
                               progress) for k in ("medium", "expert")]
         arrays = {}

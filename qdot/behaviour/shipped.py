@@ -47,8 +47,9 @@ def _template(env_id: str):
     return actor, actor.init(jax.random.PRNGKey(0), jnp.zeros((1, obs_dim)))
 
 
-def load_policy(env_id: str, which: str, root: Path = POLICY_ROOT, recipe: str = "third"):
-    """(actor module, params) of a shipped policy ('medium' or 'expert') of ``recipe``."""
+def require(env_id: str, which: str, root: Path = POLICY_ROOT, recipe: str = "third") -> Path:
+    """The path of the shipped policy ('medium' or 'expert') of ``recipe``; a one-line DataError that
+    names it, and how to make it, when it is not there."""
     path = policy_dir(env_id, root, recipe) / f"{which}.msgpack"
     if not path.exists():
         how = (f"train one with `python -m qdot.behaviour.train --env-id {env_id}` and ship it" if recipe == "third"
@@ -56,7 +57,12 @@ def load_policy(env_id: str, which: str, root: Path = POLICY_ROOT, recipe: str =
                     f"--ship`")
         raise DataError(f"{path}: file not found (no shipped {which} behaviour policy of the {recipe} recipe for "
                         f"{env_id}; {how})")
-    return actor_of(env_id, path.read_bytes())
+    return path
+
+
+def load_policy(env_id: str, which: str, root: Path = POLICY_ROOT, recipe: str = "third"):
+    """(actor module, params) of a shipped policy ('medium' or 'expert') of ``recipe``."""
+    return actor_of(env_id, require(env_id, which, root, recipe).read_bytes())
 
 
 def actor_of(env_id: str, data: bytes):

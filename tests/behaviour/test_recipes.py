@@ -57,6 +57,34 @@ def test_a_d4rl_dataset_without_its_shipped_policy_is_one_clear_error(tmp_path):
     assert not (tmp_path / "data" / "generated").exists() or not any((tmp_path / "data" / "generated").iterdir())
 
 
+
+@pytest.mark.fast
+def test_medium_expert_without_the_expert_is_refused_before_the_medium_half_is_made(tmp_path):
+    """A policy folder with the d4rl medium and without the expert (Walker2d and HalfCheetah today): making
+    medium-expert must fail at
+    once, naming the missing expert, not after simulating the medium half (minutes at full size)."""
+    import shutil
+    import time
+
+    from qdot.behaviour import make, shipped
+    from qdot.data import registry
+    from qdot.errors import DataError
+
+    root = tmp_path / "policies"
+    src = shipped.policy_dir("Hopper-v5", shipped.POLICY_ROOT, "d4rl")
+    dst = shipped.policy_dir("Hopper-v5", root, "d4rl")
+    dst.mkdir(parents=True)
+    for f in ("policies.json", "medium.msgpack", "replay_actions.npz"):
+        shutil.copy(src / f, dst / f)
+    spec = registry.resolve("hopper-medium-expert-d4rl-v5", tmp_path / "data")
+    assert not make.can_make(spec, policy_root=root)
+    t0 = time.perf_counter()
+    with pytest.raises(DataError, match=r"Hopper-v5/d4rl/expert\.msgpack: file not found .*--target expert"):
+        make.make_dataset("hopper-medium-expert-d4rl-v5", tmp_path / "data", size=100_000, policy_root=root)
+    assert time.perf_counter() - t0 < 5  # no 100k-step medium rollout before the refusal
+    gen = tmp_path / "data" / "generated"
+    assert not gen.exists() or not any(gen.iterdir())  # the medium half was not made either
+
 # ---- the choice -------------------------------------------------------------------------------
 
 def _rec(step, score, env="hopper"):
