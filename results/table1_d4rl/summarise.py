@@ -339,12 +339,55 @@ def core_hours(runs_root: Path, root_1m: Path, alpha_root: Path) -> dict:
     return {k: round(hours[k], 2) for k in keys} | {"total": round(sum(hours.values()), 2)}
 
 
+# ---------------------------------------------------------------- against the old table
+
+#: The old 100k table's run directories (third recipe, qdot's own reference scale).
+OLD_RUNS = HERE.parent / "table1" / "runs"
+#: A cell departs from the paper when its mean is more than this many points from the paper's.
+DEPARTURE = 10.0
+
+
+def old_id(d: str) -> str:
+    return d.replace("-d4rl-v5", "-v5")
+
+
+def old_comparison(t: dict, old_root: Path = OLD_RUNS, metric: str = "last3") -> dict:
+    """Per dataset and column with SEEDS seeds in both tables: the old table's mean (on its
+    third-recipe dataset, qdot's reference scale), this table's (D4RL-matched data, D4RL's scale),
+    the paper's, each table's distance from the paper and what happened to a departure (|distance| >
+    DEPARTURE): "went away", "stayed", "new" or "none". Read from the old table's run directories
+    (its own summarise module, unmodified)."""
+    if not Path(old_root).exists():
+        return {"metric": metric, "departure": DEPARTURE, "cells": {}, "counts": {}}
+    spec = importlib.util.spec_from_file_location("_table1_summarise_old", OLD)
+    old = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(old)
+    prev = old.collect(Path(old_root))
+    cells, counts = {}, defaultdict(int)
+    for i, d in enumerate(DATASETS):
+        for a in ALGO_ORDER:
+            new, was = t["cells"].get((d, a)), prev["cells"].get((old_id(d), a))
+            if not new or not was or len(new[metric]) < SEEDS or len(was[metric]) < SEEDS:
+                continue
+            n, o, paper = float(np.mean(new[metric])), float(np.mean(was[metric])), PAPER[a][i]
+            far_new, far_old = abs(n - paper) > DEPARTURE, abs(o - paper) > DEPARTURE
+            fate = ("stayed" if far_new else "went away") if far_old else ("new" if far_new else "none")
+            counts[fate] += 1
+            cells[f"{d}|{a}"] = {"dataset": d, "old_dataset": old_id(d), "algo": a, "old": o, "new": n,
+                                 "paper": paper, "old_minus_paper": o - paper, "new_minus_paper": n - paper,
+                                 "departure": fate}
+    return {"metric": metric, "departure": DEPARTURE, "cells": cells, "counts": dict(counts)}
+
+
 # ---------------------------------------------------------------- the summary and its rendering
 
 
-def summary(root: Path = HERE, transport: bool = True, rliable: bool = True) -> tuple[dict, dict]:
+def summary(root: Path = HERE, transport: bool = True, rliable: bool = True,
+            old_root: Path | None = None) -> tuple[dict, dict]:
     """(everything the table and the figures report, the 100k runs' cells as the old table's
-    ``collect`` gives them), from the run directories under ``root``."""
+    ``collect`` gives them), from the run directories under ``root`` and, for the comparison with the
+    old table, under ``old_root`` (default: ``table1/runs`` beside ``root``, i.e. OLD_RUNS)."""
+    old_root = Path(root).parent / "table1" / "runs" if old_root is None else Path(old_root)
     runs, r1m, alpha = root / "runs", root / "runs_1m", root / "alpha"
     scoring = check_scales([runs, r1m, alpha])
     t, t1m = base().collect(runs), base(STEPS_1M).collect(r1m)
@@ -358,7 +401,8 @@ def summary(root: Path = HERE, transport: bool = True, rliable: bool = True) -> 
             "tier4": tier4(t, t1m), "alpha": alpha_summary(alpha),
             "transport": [base().transport_stats(d) for d in transport_runs(runs)] if transport else [],
             "core_hours": core_hours(runs, r1m, alpha),
-            "reference": reference_comparison(root / "reference", t)}, t
+            "reference": reference_comparison(root / "reference", t),
+            "old_table": old_comparison(t, old_root)}, t
 
 
 def _f(x: float, sign: bool = False) -> str:
@@ -510,6 +554,21 @@ def render_sections(s: dict) -> str:
                 "rates, evaluation time from final.json.", "", "### commits of the runs", ""]
     out += [f"* {k}/: {', '.join(c[:10] for c in v) or 'none yet'}" for k, v in s["commits"].items()]
     out += ["", "Scoring: " + ("; ".join(s["scoring"]) or "no runs yet") + ".", ""]
+    ot = s.get("old_table") or {}
+    if ot.get("cells"):
+        out += ["### against the old 100k table (third-recipe data)", "",
+                "| dataset | column | old table | this table | paper | old − paper | this − paper | departure |",
+                "|---|---|---|---|---|---|---|---|"]
+        out += [f"| {v['dataset']} | {ALGO_NAMES[v['algo']]} | {v['old']:.1f} | {v['new']:.1f} | {v['paper']:.1f} | "
+                f"{_f(v['old_minus_paper'], True)} | {_f(v['new_minus_paper'], True)} | {v['departure']} |"
+                for v in ot["cells"].values()]
+        c = ot["counts"]
+        out += ["", f"Mean of the last three evaluations over 3 seeds, on every dataset and column with 3 seeds in "
+                    f"both tables. A departure: the mean is more than {ot['departure']:g} points from the paper's. "
+                    f"Went away {c.get('went away', 0)}, stayed {c.get('stayed', 0)}, new {c.get('new', 0)}, "
+                    f"none {c.get('none', 0)}. The old table is on its own datasets "
+                    f"(`{{env}}-{{kind}}-v5`, third recipe) and qdot's own reference returns (its halfcheetah "
+                    f"scale is about 1.3x more generous than D4RL's); this table is on D4RL's.", ""]
     if s["reference"]:
         out += ["### qdot against an independent implementation (same data, 100k steps, D4RL's scale)", "",
                 "| algorithm | dataset | seed | peer: final | peer: last three | qdot, same seed: final | "

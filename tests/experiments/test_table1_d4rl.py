@@ -265,3 +265,40 @@ def test_rliable_columns_on_qdots_datasets(S, tmp_path):
     assert poi["point"] == 1.0 and poi["ci_low"] == 1.0 and poi["verdict"] == "Q-DOT > IQL"
     # IQM of (0.60, 0.61, 0.62, 0.70, 0.71, 0.72): the middle four
     assert r["aggregates"]["qdot"]["iqm"]["point"] == pytest.approx(0.66)
+
+
+@pytest.mark.fast
+def test_against_the_old_table_by_hand(S, tmp_path):
+    """Walker2d-medium, the paper's row: BC 75.3, 10%BC 75.0, TD3+BC 83.7, IQL 78.3. Last three of
+    each run are its last three evaluations; a departure is more than 10 points from the paper."""
+    root, old = tmp_path / "d4rl", tmp_path / "table1" / "runs"
+    OW = "walker2d-medium-v5"
+    #        column  (this table, old table) last-three means; every seed the same
+    for a, (new, was) in {"bc": (62.0, 40.0), "pbc": (70.0, 50.0), "td3bc": (60.0, 80.0), "iql": (80.0, 75.0)}.items():
+        for seed in range(3):
+            _run(root / "runs", a, WM, seed, [0.0, new - 1, new, new + 1])
+            _run(old, a, OW, seed, [0.0, was + 2, was, was - 2])
+    for seed in range(2):  # two seeds in the old table: no row
+        _run(root / "runs", "qdot", WM, seed, [0.0, 1.0, 2.0, 3.0])
+        _run(old, "qdot", OW, seed, [0.0, 1.0, 2.0, 3.0])
+    _run(root / "runs", "qdot", WM, 2, [0.0, 1.0, 2.0, 3.0])
+    s, _ = S.summary(root, transport=False, rliable=False)
+    ot = s["old_table"]
+    assert ot["departure"] == 10.0 and ot["metric"] == "last3"
+    got = {k.split("|")[1]: v for k, v in ot["cells"].items()}
+    assert set(got) == {"bc", "pbc", "td3bc", "iql"}
+    assert got["bc"]["new"] == pytest.approx(62.0) and got["bc"]["old"] == pytest.approx(40.0)
+    assert got["bc"]["new_minus_paper"] == pytest.approx(62.0 - 75.3)
+    assert got["bc"]["old_minus_paper"] == pytest.approx(40.0 - 75.3)
+    assert {a: v["departure"] for a, v in got.items()} == {
+        "bc": "stayed",       # -13.3 and -35.3
+        "pbc": "went away",   # -5.0 (was -25.0)
+        "td3bc": "new",       # -23.7 (was -3.7)
+        "iql": "none"}        # +1.7 and -3.3
+    assert ot["counts"] == {"stayed": 1, "went away": 1, "new": 1, "none": 1}
+    md = S.render_sections(s)
+    assert "| walker2d-medium-d4rl-v5 | 10%BC | 50.0 | 70.0 | 75.0 | -25.0 | -5.0 | went away |" in md
+    assert "Went away 1, stayed 1, new 1, none 1." in md
+    # no old table beside the runs: no section
+    s2, _ = S.summary(root, transport=False, rliable=False, old_root=tmp_path / "nowhere")
+    assert s2["old_table"]["cells"] == {} and "against the old 100k table" not in S.render_sections(s2)
