@@ -25,7 +25,13 @@
 #           seeds 0-2, into runs_1m/ (6 runs, ~17 core-h)
 #   alpha   Q-DOT's alpha ablation (alpha = 1, 5, 20, 100) on hopper-medium, seeds 0-2, into alpha/
 #           (12 runs, ~4.4 core-h)
+#   peers   d3rlpy's IQL, TD3+BC and CQL (benchmarks/peers/d3rlpy_scores.py, PEER_PY: the peer venv's
+#           Python, default .venv-d3rlpy) on the three tier-1a datasets, seed 0, 100k steps, into
+#           reference/<algo>-d3rlpy/<dataset>-s0.jsonl; a complete file is skipped, an incomplete one
+#           is run again from the start (the peer does not resume); pinned to CORES' first CPU
+#           (IQL / TD3+BC ~1 core-h each here, CQL ~9)
 #
+# TABLE_ROOT: the folder of runs/, runs_1m/, alpha/ and reference/ (default: this one).
 # CORES: comma-separated CPU ids, one pinned single-threaded process each (default 0,1). QDOT_SRC:
 # the source tree the runs use (a worktree checked out at a fixed commit, so that edits in progress
 # elsewhere never reach a run; default: this checkout). PY: the Python (default: this checkout's
@@ -33,11 +39,13 @@
 # for tier2), so that two cores can share one part's seeds. DRY: when set, each sweep is only parsed.
 set -u
 cd "$(dirname "$0")/../.."
-ROOT=$PWD/results/table1_d4rl
+ROOT=${TABLE_ROOT:-$PWD/results/table1_d4rl}
 CORES=${CORES:-0,1}
 SRC=${QDOT_SRC:-$PWD}
 PY=${PY:-$PWD/.venv/bin/python}
 PARTS=${PARTS:-tier1a tier1b tier2 advw tier3 tier4 alpha}
+PEER_PY=${PEER_PY:-$PWD/.venv-d3rlpy/bin/python}
+DATA=${QDOT_DATA_DIR:-$HOME/.qdot/data}/generated
 DATASETS=$(for e in halfcheetah hopper walker2d; do for k in medium medium-replay medium-expert; do
   printf '%s,' "$e-$k-d4rl-v5"; done; done | sed 's/,$//')
 FIRST=walker2d-medium-expert-d4rl-v5,walker2d-medium-d4rl-v5,hopper-medium-d4rl-v5
@@ -66,9 +74,19 @@ print("parsed:", len(js), "runs,", done, "done, under", cfg.root, "; first: qdot
     (cd "$SRC" && PYTHONPATH="$SRC" "$PY" -m qdot.cli "${args[@]}") || FAILED=1
   fi
 }
+# peer ALGO DATASET SEED: one d3rlpy run of 100k steps, unless its file already ends at step 100000
+peer() {
+  local out="$ROOT/reference/$1-d3rlpy/$2-s$3.jsonl"
+  if [ -f "$out" ] && tail -n 1 "$out" | grep -q '"step": 100000[,}]'; then echo "peer: done $out"; return; fi
+  local cmd=(taskset -c "${CORES%%,*}" "$PEER_PY" benchmarks/peers/d3rlpy_scores.py --algo "$1"
+             --dataset "$DATA/$2.hdf5" --steps 100000 --seed "$3" --out "$out")
+  if [ -n "${DRY:-}" ]; then echo "peer: ${cmd[*]}"; return; fi
+  mkdir -p "$(dirname "$out")" && rm -f "$out"
+  "${cmd[@]}" || FAILED=1
+}
 for part in $PARTS; do  # refuse an unknown part before anything runs
-  case $part in tier1a|tier1b|tier2|advw|tier3|tier4|alpha) ;;
-    *) echo "run.sh: PARTS: unknown part '$part' (expected tier1a, tier1b, tier2, advw, tier3, tier4 or alpha)" >&2; exit 2 ;;
+  case $part in tier1a|tier1b|tier2|advw|tier3|tier4|alpha|peers) ;;
+    *) echo "run.sh: PARTS: unknown part '$part' (expected tier1a, tier1b, tier2, advw, tier3, tier4, alpha or peers)" >&2; exit 2 ;;
   esac
 done
 FAILED=0
@@ -90,6 +108,7 @@ for part in $PARTS; do
       -- "${TRAIN[@]}" --eval-interval 10000 ;;
     alpha) sweep 0,1,2 100000 --algos qdot --datasets hopper-medium-d4rl-v5 --grid alpha=1,5,20,100 \
       --root "$ROOT/alpha" -- "${TRAIN[@]}" --eval-interval 5000 ;;
+    peers) for algo in iql td3bc cql; do for ds in ${FIRST//,/ }; do peer "$algo" "$ds" 0; done; done ;;
   esac
 done
 exit $FAILED

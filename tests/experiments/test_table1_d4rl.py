@@ -302,3 +302,36 @@ def test_against_the_old_table_by_hand(S, tmp_path):
     # no old table beside the runs: no section
     s2, _ = S.summary(root, transport=False, rliable=False, old_root=tmp_path / "nowhere")
     assert s2["old_table"]["cells"] == {} and "against the old 100k table" not in S.render_sections(s2)
+
+
+@pytest.mark.fast
+def test_run_sh_parts_parse_refuse_and_peers_skip_complete_files(tmp_path):
+    """run.sh: an unknown part is one line and exit 2 before anything runs; DRY=1 parses a tier's
+    sweep and prints the peers' commands, skipping a peer file that ends at step 100000 and running
+    an incomplete one again."""
+    import subprocess
+    import sys
+
+    sh = ROOT / "results" / "table1_d4rl" / "run.sh"
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "TABLE_ROOT": str(tmp_path / "t"),
+           "QDOT_DATA_DIR": str(tmp_path / "data"), "PEER_PY": "/peer/python", "PY": sys.executable, "CORES": "1"}
+    bad = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "tier1a bogus"}, capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stdout == ""
+    assert bad.stderr.strip().splitlines() == [
+        "run.sh: PARTS: unknown part 'bogus' (expected tier1a, tier1b, tier2, advw, tier3, tier4, alpha or peers)"]
+    ref = tmp_path / "t" / "reference"
+    (ref / "iql-d3rlpy").mkdir(parents=True)
+    (ref / "iql-d3rlpy" / f"{WM}-s0.jsonl").write_text('{"algo": "iql"}\n{"step": 100000, "return": 1.0}\n')
+    (ref / "iql-d3rlpy" / f"{HM}-s0.jsonl").write_text('{"algo": "iql"}\n{"step": 50000, "return": 1.0}\n')
+    out = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "peers", "DRY": "1"}, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert len(lines) == 9  # IQL, TD3+BC, CQL x the three tier-1a datasets
+    assert lines[1] == f"peer: done {ref}/iql-d3rlpy/{WM}-s0.jsonl"
+    assert lines[2] == (f"peer: taskset -c 1 /peer/python benchmarks/peers/d3rlpy_scores.py --algo iql --dataset "
+                        f"{tmp_path}/data/generated/{HM}.hdf5 --steps 100000 --seed 0 "
+                        f"--out {ref}/iql-d3rlpy/{HM}-s0.jsonl")
+    assert [ln.split("--algo ")[1].split()[0] for ln in lines if "--algo" in ln] == ["iql", "iql"] + ["td3bc"] * 3 + ["cql"] * 3
+    tier = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "tier4", "DRY": "1"}, capture_output=True, text=True)
+    assert tier.returncode == 0, tier.stderr
+    assert tier.stdout.startswith(f"parsed: 6 runs, 0 done, under {tmp_path}/t/runs_1m")
