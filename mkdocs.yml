@@ -111,6 +111,7 @@ nav:
   - Results and speed:
       - results/index.md
       - Table 1: results/table1.md
+      - Table 1 (D4RL-matched, in progress): results/table1_d4rl.md
       - Speed: results/speed.md
   - Architecture: ARCHITECTURE.md
   - API reference:
