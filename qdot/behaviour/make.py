@@ -95,7 +95,7 @@ def _collect(kind: str, env_id: str, size: int, seed: int, policy_root: Path, pr
             "behaviour_policy": "uniform random actions", "behaviour_policy_step": 0}
     meta = shipped.shipped(env_id, policy_root)
     if meta is None:
-        shipped.load_policy(env_id, "medium", policy_root)  # raises the clear "not shipped" error
+        shipped.require(env_id, "medium", policy_root)  # raises the clear "not shipped" error
     if kind in ("medium", "expert"):
         actor, params = shipped.load_policy(env_id, kind, policy_root)
         s = seed + ROLLOUT_SEED_OFFSET[kind]
@@ -261,7 +261,7 @@ def _collect_d4rl(kind: str, env_id: str, size: int, seed: int, policy_root: Pat
                                             "reset_seed_base": recipes.reset_seed(kind, seed, 0), **facts}
     if kind == "medium-replay":
         if not (shipped.policy_dir(env_id, policy_root, "d4rl") / "replay_actions.npz").exists():
-            shipped.load_policy(env_id, "medium", policy_root, "d4rl")  # the clear "not shipped" error
+            shipped.require(env_id, "medium", policy_root, "d4rl")  # the clear "not shipped" error
         with np.load(shipped.policy_dir(env_id, policy_root, "d4rl") / "replay_actions.npz") as z:
             actions = z["actions"]
         arrays = rollout_steps(gym.make(env_id), lambda obs, i: actions[i], len(actions), meta["replay_seed"],

@@ -351,18 +351,15 @@ def old_id(d: str) -> str:
     return d.replace("-d4rl-v5", "-v5")
 
 
-def old_comparison(t: dict, old_root: Path = OLD_RUNS, metric: str = "last3") -> dict:
+def old_comparison(t: dict, old_root: Path, metric: str = "last3") -> dict:
     """Per dataset and column with SEEDS seeds in both tables: the old table's mean (on its
     third-recipe dataset, qdot's reference scale), this table's (D4RL-matched data, D4RL's scale),
     the paper's, each table's distance from the paper and what happened to a departure (|distance| >
     DEPARTURE): "went away", "stayed", "new" or "none". Read from the old table's run directories
-    (its own summarise module, unmodified)."""
+    ``old_root`` (OLD_RUNS for this table) with the old table's ``collect``."""
     if not Path(old_root).exists():
         return {"metric": metric, "departure": DEPARTURE, "cells": {}, "counts": {}}
-    spec = importlib.util.spec_from_file_location("_table1_summarise_old", OLD)
-    old = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(old)
-    prev = old.collect(Path(old_root))
+    prev = base().collect(Path(old_root))  # collect reads any run directories at STEPS, whatever DATASETS
     cells, counts = {}, defaultdict(int)
     for i, d in enumerate(DATASETS):
         for a in ALGO_ORDER:
