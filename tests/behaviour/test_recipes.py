@@ -60,7 +60,7 @@ def test_a_d4rl_dataset_without_its_shipped_policy_is_one_clear_error(tmp_path):
 
 @pytest.mark.fast
 def test_medium_expert_without_the_expert_is_refused_before_the_medium_half_is_made(tmp_path):
-    """A policy folder with the d4rl medium and without the expert (Walker2d and HalfCheetah today):
+    """A policy folder with the d4rl medium and without the expert (Walker2d today):
     making medium-expert must fail at once, naming the missing expert, not after simulating the medium
     half (minutes at full size)."""
     import shutil
