@@ -330,8 +330,10 @@ def claims(s: dict, metric: str = "last3") -> dict:
     """The paper's claims, each read off the summary (``metric``: last3, the less noisy of the two
     scores, or final). Only what the finished runs can decide is filled in.
 
-    * totals: the locomotion totals of Q-DOT, IQL and AdvW and their order (the paper: Q-DOT > IQL >
-      AdvW, 712.4 > 692.4 > 480.1);
+    * totals: the locomotion totals of every column with all nine datasets finished, their order,
+      Q-DOT's rank among them and whether Q-DOT's total is the best (the paper's claim: Q-DOT has the
+      best total, 712.4), with the paper's order of Q-DOT, IQL and AdvW (712.4 > 692.4 > 480.1) as a
+      detail under ``three``, never as the headline (no claim is framed on a subset of the columns);
     * largest_gain: the dataset where Q-DOT leads IQL most (the paper: hopper-medium, +10.4), among
       the datasets where both have all SEEDS seeds (the gain paired seed by seed, paired_gain);
     * advw_medium_expert: per environment, AdvW on medium-expert against AdvW on medium and the best
@@ -343,11 +345,15 @@ def claims(s: dict, metric: str = "last3") -> dict:
     * alpha: the best alpha of the ablation (the paper uses 20)."""
     out = {"metric": metric}
     tot = s["locomotion_total"][metric]
-    if all(a in tot for a in ("qdot", "iql", "advw")):
-        three = {a: tot[a] for a in ("qdot", "iql", "advw")}
-        order = sorted(three, key=three.get, reverse=True)
-        out["totals"] = three | {"order": order, "paper_order": ["qdot", "iql", "advw"],
-                                 "agrees": order == ["qdot", "iql", "advw"]}
+    if "qdot" in tot and len(tot) > 1:
+        order = sorted(tot, key=tot.get, reverse=True)
+        out["totals"] = {"totals": dict(tot), "order": order, "columns_ranked": len(order),
+                         "qdot_rank": order.index("qdot") + 1, "best": order[0], "paper_best": "qdot",
+                         "agrees": order[0] == "qdot"}
+        if all(a in tot for a in ("qdot", "iql", "advw")):
+            three = sorted(("qdot", "iql", "advw"), key=tot.get, reverse=True)
+            out["totals"]["three"] = {"order": three, "paper_order": ["qdot", "iql", "advw"],
+                                      "agrees": three == ["qdot", "iql", "advw"]}
     paper_gain = {d: PAPER["qdot"][i] - PAPER["iql"][i] for i, d in enumerate(DATASETS)}
     complete = {d: v for d, v in s["qdot_minus_iql"].items() if v.get("complete")}
     if complete:

@@ -133,7 +133,11 @@ def test_claims_read_off_a_summary():
          "alpha": {"5.0": {"last3": {"mean": 30.0, "seeds": 3}, "final": {"mean": 40.0, "seeds": 3}},
                    "20.0": {"last3": {"mean": 35.0, "seeds": 2}, "final": {"mean": 20.0, "seeds": 2}}}}
     c = S.claims(s)
-    assert c["totals"]["order"] == ["iql", "qdot", "advw"] and c["totals"]["agrees"] is False
+    # ranked over every column with a total (BC included), not over the paper's three
+    assert c["totals"]["order"] == ["iql", "qdot", "bc", "advw"] and c["totals"]["agrees"] is False
+    assert (c["totals"]["qdot_rank"], c["totals"]["columns_ranked"], c["totals"]["best"]) == (2, 4, "iql")
+    assert c["totals"]["three"] == {"order": ["iql", "qdot", "advw"], "paper_order": ["qdot", "iql", "advw"],
+                                    "agrees": False}
     assert c["largest_gain"] == {"dataset": "walker2d-medium-v5", "gain": 7.5, "datasets_compared": 2,
                                  "paper_dataset": "hopper-medium-v5", "paper_gain": 10.4}
     hc, w = c["advw_medium_expert"]["halfcheetah"], c["advw_medium_expert"]["walker2d"]
@@ -148,7 +152,10 @@ def test_claims_read_off_a_summary():
     assert f["advw_medium_expert"]["halfcheetah"]["advw_medium_expert"] == 21.0
     assert f["largest_gain"]["dataset"] == "hopper-medium-v5" and f["alpha"]["best"] == "5.0" and "totals" not in f
     s["locomotion_total"]["last3"].pop("advw")
-    assert "totals" not in S.claims(s)  # undecided until AdvW's column is complete
+    t = S.claims(s)["totals"]  # AdvW unfinished: the rank is over the columns that have a total
+    assert (t["order"], t["columns_ranked"], "three" in t) == (["iql", "qdot", "bc"], 3, False)
+    s["locomotion_total"]["last3"].pop("qdot")
+    assert "totals" not in S.claims(s)  # no Q-DOT total: nothing to rank
 
 
 @pytest.mark.fast
