@@ -347,9 +347,10 @@ def claims(s: dict, metric: str = "last3") -> dict:
     tot = s["locomotion_total"][metric]
     if "qdot" in tot and len(tot) > 1:
         order = sorted(tot, key=tot.get, reverse=True)
+        paper_best = max(tot, key=lambda a: sum(PAPER[a]))  # the paper's best of the same columns
         out["totals"] = {"totals": dict(tot), "order": order, "columns_ranked": len(order),
-                         "qdot_rank": order.index("qdot") + 1, "best": order[0], "paper_best": "qdot",
-                         "agrees": order[0] == "qdot"}
+                         "qdot_rank": order.index("qdot") + 1, "best": order[0], "paper_best": paper_best,
+                         "agrees": order[0] == paper_best}
         if all(a in tot for a in ("qdot", "iql", "advw")):
             three = sorted(("qdot", "iql", "advw"), key=tot.get, reverse=True)
             out["totals"]["three"] = {"order": three, "paper_order": ["qdot", "iql", "advw"],
