@@ -1,10 +1,36 @@
 """Shared fixtures: datasets written by the tests in the exact D4RL layout and by the minari package."""
 
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
+
+
+def _compilation_cache_dir() -> Path:
+    """One JAX persistent compilation cache for the whole test session: the two xdist workers and
+    every ``qdot`` subprocess the tests start (they inherit the environment) share it, so a program
+    that several tests compile (the same update at the same shapes, in-process or in a CLI run) is
+    compiled once. The key is the lowered program, so a cached executable is the one XLA would
+    build: results are bit-identical (the golden test runs under it). The directory is new per
+    session: the controller names it by its pid before it starts the workers, which inherit it,
+    and removes it at the end. ``QDOT_TEST_NO_JAX_CACHE=1`` turns the cache off."""
+    return Path(tempfile.gettempdir()) / f"qdot-test-jax-cache-pid{os.getpid()}"
+
+
+if "QDOT_TEST_NO_JAX_CACHE" not in os.environ:
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(_compilation_cache_dir()))
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+
+
+def pytest_sessionfinish(session, exitstatus):
+    if not hasattr(session.config, "workerinput"):  # the controller (or a run without xdist)
+        d = os.environ.get("JAX_COMPILATION_CACHE_DIR", "")
+        if "qdot-test-jax-cache-" in d:
+            shutil.rmtree(d, ignore_errors=True)
 
 
 HOPPER_OBS, HOPPER_ACT = 11, 3

@@ -267,12 +267,16 @@ def test_save_load_round_trip(variant, tmp_path):
 
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_same_seed_same_result(variant):
-    algo, _ = make(variant)
+    algo, template = make(variant)
     data = batch(4)
+    # one compiled chunk for the three runs: each ``create`` builds new optimiser objects (static
+    # metadata, a new compilation), so every run's agent is put under the first one's tree structure
+    treedef = jax.tree_util.tree_structure(template)
+    chunk = loop.make_train_chunk(algo.update, 5, 16)
     runs = []
     for seed in (0, 0, 1):
         _, agent = make(variant, seed=seed)
-        chunk = loop.make_train_chunk(algo.update, 5, 16)
+        agent = jax.tree_util.tree_unflatten(treedef, jax.tree_util.tree_leaves(agent))
         agent, _, _ = chunk(agent, data, jax.random.PRNGKey(seed))
         runs.append(agent)
     assert same(runs[0], runs[1])
