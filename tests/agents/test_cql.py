@@ -443,22 +443,32 @@ def test_bad_settings_are_one_config_error(option, value):
         _make(**{option: value})
 
 
-# ---------------------------------------------------------------- end to end (the D4RL-layout file: tests/training)
+# ---------------------------------------------------------------- end to end (a generated dataset: tests/training)
 
 
 @pytest.mark.slow
-def test_cli_trains_cql_on_a_minari_dataset_and_evaluates_in_mujoco(tmp_path, capsys):
-    from conftest import write_minari
+@pytest.mark.parametrize("source", ["minari", "d4rl"])
+def test_cli_trains_cql_on_a_minari_dataset_and_a_d4rl_file_and_evaluates_in_mujoco(tmp_path, capsys, source):
+    """A Minari dataset written by ``minari`` itself, and a D4RL-layout HDF5 file written with
+    h5py: both 95 transitions, so that the second run reuses the first one's compiled update."""
+    from conftest import write_d4rl, write_minari
     from qdot.cli import main
 
-    write_minari(tmp_path / "hopper-test")
+    if source == "minari":
+        dataset = tmp_path / "hopper-test"
+        write_minari(dataset)
+    else:
+        dataset = tmp_path / "hopper-test.hdf5"
+        write_d4rl(dataset, n=95, episode_len=30, attrs={"env_id": "Hopper-v5", "ref_min_score": -20.0,
+                                                          "ref_max_score": 3000.0})
     run = tmp_path / "run"
-    main(["train", "--algo", "cql", "--dataset", str(tmp_path / "hopper-test"), "--steps", "200",
+    main(["train", "--algo", "cql", "--dataset", str(dataset), "--steps", "200",
           "--eval-interval", "200", "--eval-episodes", "2", "--steps-per-call", "100", "--workdir", str(run),
           "--no-progress", "--hidden-dims", "32", "32", "--n-actions", "4", "--warmup-steps", "100"])
     assert "cql on" in capsys.readouterr().out
     final = json.loads((run / "final.json").read_text())
     assert final["algo"] == "cql" and final["steps"] == 200 and final["env_id"] == "Hopper-v5"
+    assert final["dataset"] == str(dataset)
     assert final["normalized_score"] is not None and np.isfinite(final["return"])
     metrics = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     assert [x["step"] for x in metrics] == [100, 200]

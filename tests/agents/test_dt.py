@@ -378,3 +378,33 @@ def test_train_eval_export_and_resume_end_to_end(tmp_path, data_dir, capsys, mon
     for x, y in zip(jax.tree_util.tree_leaves(a.agent), jax.tree_util.tree_leaves(b.agent)):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     assert a.evaluations == b.evaluations
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("source", ["minari", "generated"])
+def test_cli_trains_dt_on_a_minari_and_a_generated_dataset_and_evaluates_in_mujoco(tmp_path, data_dir, capsys,
+                                                                                   source):
+    """The other two data sources (the D4RL-layout file is the end-to-end test above): a Minari
+    dataset written by ``minari`` itself and a dataset qdot generates, 400 transitions each like the
+    file above, so that their runs reuse its compiled update. The windows follow each source's
+    episodes: every evaluation is two MuJoCo episodes and the config records the source."""
+    from conftest import write_minari
+    from qdot.behaviour.make import make_dataset
+    from qdot.cli import main
+
+    if source == "minari":
+        dataset = tmp_path / "hopper-dt"
+        write_minari(dataset, episodes=(50,) * 8)
+    else:
+        dataset = make_dataset("hopper-random-v5", tmp_path / "data", seed=0, size=400)
+    run = tmp_path / "run"
+    main(["train", "--dataset", str(dataset), "--workdir", str(run), *TRAIN])
+    assert "dt on" in capsys.readouterr().out
+    final = json.loads((run / "final.json").read_text())
+    assert final["algo"] == "dt" and final["steps"] == 100 and final["env_id"] == "Hopper-v5"
+    assert final["dataset"] == str(dataset) and np.isfinite(final["return"])
+    assert final["normalized_score"] is not None
+    evals = [json.loads(x) for x in (run / "evaluations.jsonl").read_text().splitlines()]
+    assert [e["step"] for e in evals] == [50, 100] and all(len(e["returns"]) == 2 for e in evals)
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["agent"]["target_return"] == 3600.0 and cfg["agent"]["context_len"] == 5
