@@ -19,6 +19,7 @@ import jax
 import numpy as np
 
 from qdot import agents
+from qdot.data.digest import content_sha256
 from qdot.data.loader import Dataset, load_dataset
 from qdot.errors import ConfigError, DataError, refuse_file_in_the_way
 from qdot.training import checkpoint, evaluation, finite, loggers, loop, validate
@@ -85,7 +86,28 @@ def _check_workdir(run: RunConfig, resume: bool) -> None:
                         f"or choose another --workdir")
 
 
-def _prepare_workdir(run: RunConfig, agent_config, dataset: Dataset, resume: bool, command) -> Path:
+def _data_sha256(dataset: Dataset) -> Optional[str]:
+    """The dataset's content hash (:mod:`qdot.data.digest`); None for data not read from a path."""
+    path = Path(dataset.path)
+    return content_sha256(path) if path.exists() else None
+
+
+def _check_same_data(runs: list[RunConfig], dataset: Dataset, current: Optional[str]) -> None:
+    """``--resume``: refuse a dataset whose bytes differ from those the run started on (config.json's
+    ``data.sha256``; a run directory from before it was recorded is not checked)."""
+    for r in runs:
+        rundir = RunDir(Path(r.workdir))
+        if not rundir.has_config():
+            continue
+        recorded = (rundir.config().get("data") or {}).get("sha256")
+        if recorded and current != recorded:
+            raise DataError(f"{rundir.config_path}: key 'data.sha256': the run started on {dataset.path} with "
+                            f"sha256 {recorded[:16]}..., the file now has {str(current)[:16]}...; expected the same "
+                            f"data to resume bit for bit (start a new run to train on the new data)")
+
+
+def _prepare_workdir(run: RunConfig, agent_config, dataset: Dataset, resume: bool, command,
+                     sha256: Optional[str] = None) -> Path:
     workdir = Path(run.workdir)
     _check_workdir(run, resume)
     try:
@@ -97,7 +119,8 @@ def _prepare_workdir(run: RunConfig, agent_config, dataset: Dataset, resume: boo
         record = {
             "algo": run.algo, "dataset": run.dataset, "run": dataclasses.asdict(run),
             "agent": dataclasses.asdict(agent_config),
-            "data": {"id": dataset.id, "path": str(dataset.path), "env_id": dataset.env_id,
+            "data": {"id": dataset.id, "path": str(dataset.path), "sha256": sha256,
+                     "env_id": dataset.env_id,
                      "domain": dataset.domain, "ref_min": dataset.ref_min, "ref_max": dataset.ref_max,
                      "transitions": len(dataset.transitions), "obs_dim": dataset.transitions.obs_dim,
                      "act_dim": dataset.transitions.act_dim,
@@ -150,11 +173,14 @@ def train_seeds(run: RunConfig, seeds: list[int], agent_config=None, resume: boo
     validate.validate_agent(agent_config)
     for r in runs:
         _check_workdir(r, resume)
+    sha256 = _data_sha256(dataset)
+    if resume:
+        _check_same_data(runs, dataset, sha256)
 
     algo = agents.get(run.algo)
     transitions = training_transitions(algo, agent_config, dataset)
     fresh = [_make_run_state(r, agent_config, dataset, transitions) for r in runs]
-    workdirs = [_prepare_workdir(r, agent_config, dataset, resume, command) for r in runs]
+    workdirs = [_prepare_workdir(r, agent_config, dataset, resume, command, sha256) for r in runs]
     with contextlib.ExitStack() as held:
         for w in workdirs:  # refuse a run directory another process is training, before touching its files
             held.enter_context(RunLock(w))

@@ -140,6 +140,31 @@ def test_killed_run_resumes_to_the_uninterrupted_result(hopper_random, tmp_path)
     assert [e["step"] for e in a.evaluations] == list(range(RESUME_INTERVAL, RESUME_STEPS + 1, RESUME_INTERVAL))
 
 
+@pytest.mark.slow
+def test_a_run_records_its_datas_hash_and_resume_refuses_changed_data(tmp_path, capsys):
+    """config.json's data.sha256 is the file's sha256; once the file's bytes change, ``--resume``
+    exits 2 with one line naming config.json and the key, and leaves the run directory as it was."""
+    from conftest import write_d4rl
+
+    data = tmp_path / "d.hdf5"
+    write_d4rl(data, n=300, attrs={"env_id": "Hopper-v5"})
+    run = tmp_path / "run"
+    main(["train", "--algo", "bc", "--dataset", str(data), "--steps", "20", "--eval-interval", "10",
+          "--eval-episodes", "1", "--steps-per-call", "10", "--workdir", str(run), "--no-progress", *SMALL_NETS])
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["data"]["sha256"] == hashlib.sha256(data.read_bytes()).hexdigest()
+    (run / "final.json").unlink()  # as if killed after its last checkpoint
+    before = {p.name: p.read_bytes() for p in run.iterdir()}
+    write_d4rl(data, n=300, seed=1, attrs={"env_id": "Hopper-v5"})
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--resume", str(run)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exc.value.code == 2 and len(err) == 1, err
+    assert str(run / "config.json") in err[0] and "data.sha256" in err[0] and str(data) in err[0]
+    assert {p.name: p.read_bytes() for p in run.iterdir()} == before
+
+
 @pytest.mark.parametrize("algo", ["advw", "bc", "pbc", "td3bc", "cql"])
 def test_every_baseline_trains_and_evaluates(hopper_random, tmp_path, algo):
     main(["train", "--algo", algo, "--dataset", str(hopper_random), "--steps", "100", "--eval-interval", "100",
