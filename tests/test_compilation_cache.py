@@ -26,10 +26,9 @@ def test_the_opt_out_leaves_jax_without_a_cache(tmp_path):
     env["QDOT_TEST_NO_JAX_CACHE"] = "1"
     probe = ("import runpy, os; runpy.run_path('tests/conftest.py');"
              "print(os.environ.get('JAX_COMPILATION_CACHE_DIR', 'none'))")
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True, env=env,
-                         cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__)))).stdout
-    assert out.strip() == "none"
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    run = lambda: subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True,
+                                 env=env, cwd=root).stdout
+    assert run().strip() == "none"
     env.pop("QDOT_TEST_NO_JAX_CACHE")
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True, env=env,
-                         cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__)))).stdout
-    assert "qdot-test-jax-cache-pid" in out
+    assert "qdot-test-jax-cache-pid" in run()

@@ -26,7 +26,6 @@ No offline algorithm's score enters the choice: only the returns of the behaviou
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import re
@@ -40,6 +39,7 @@ import numpy as np
 
 from qdot.behaviour import recipes, shipped
 from qdot.data import registry
+from qdot.data.digest import content_sha256
 from qdot.data.info import D4RL_V2
 from qdot.errors import ConfigError, DataError
 
@@ -71,7 +71,7 @@ def snapshot_path(run_dir: Path, step: int) -> Path:
 
 
 def sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    return content_sha256(path)  # a file's: the sha256 of its bytes
 
 
 def batch_plan(first: int) -> int:
