@@ -197,7 +197,7 @@ def load_dataset(id_or_path: str, prep: Preprocessing = Preprocessing(), data_di
             raise DataError(f"{minari.data_path(spec.path) / 'metadata.json'}: expected a JSON object with "
                             f"env_spec: {d4rl._one_line(err)}") from None
         attrs = {k: v for k, v in meta.items() if isinstance(v, (str, int, float))}
-        source = str(minari.data_path(spec.path) / "main_data.hdf5")
+        source = minari.source_path(minari.data_path(spec.path), meta.get("data_format", "hdf5"))
         ref_source = f"{minari.data_path(spec.path) / 'metadata.json'}"
         env = env_id or env or _env_attr(meta.get("env_id"), str(minari.data_path(spec.path) / "metadata.json"),
                                          "key 'env_spec.id'")

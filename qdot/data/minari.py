@@ -124,7 +124,9 @@ def _one_line(err) -> str:
     return " ".join(str(err).split()) or type(err).__name__
 
 
-def _source(path: Path, fmt: str) -> str:
+def source_path(path: Path, fmt: str) -> str:
+    """The file an error names: ``main_data.hdf5`` for the HDF5 format, the data folder for Arrow's
+    one folder per episode."""
     return str(path / "main_data.hdf5") if fmt == "hdf5" else str(path)
 
 
@@ -147,7 +149,7 @@ def _diagnose_hdf5(main: Path, episode: int) -> str:
 
 
 def _episodes(ds, path: Path, fmt: str):
-    source = _source(path, fmt)
+    source = source_path(path, fmt)
     it = iter(ds.iterate_episodes())
     index = 0
     while True:
@@ -192,7 +194,7 @@ def read_transitions(root: Path) -> Transitions:
     path = data_path(root)
     ds = open_dataset(root)
     fmt = read_metadata(root)["data_format"]
-    source = _source(path, fmt)
+    source = source_path(path, fmt)
     obs_space, act_space = ds.observation_space, ds.action_space
     parts = {k: [] for k in ("obs", "act", "rew", "term", "next", "done")}
     obs_dim, act_dim = _flat_dim(obs_space), _flat_dim(act_space)

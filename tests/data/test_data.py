@@ -237,6 +237,21 @@ def test_malformed_minari_episodes_are_named(tmp_path, replace, needles):
         assert n in msg, (n, msg)
 
 
+def test_a_damaged_arrow_minari_dataset_names_its_data_folder(tmp_path):
+    """A damaged Arrow-format dataset is refused naming its data folder, where the episodes are (it
+    named main_data.hdf5 before, a file that format does not have)."""
+    pytest.importorskip("pyarrow")
+    root = tmp_path / "m"
+    write_minari(root, data_format="arrow")
+    part = sorted((root / "data").rglob("*.arrow"))[0]
+    part.write_bytes(b"x" * 100)
+    with pytest.raises(DataError) as err:
+        load_dataset(str(root))
+    msg = str(err.value)
+    assert msg.startswith(f"{root / 'data'}: "), msg
+    assert "main_data.hdf5" not in msg and "damaged" in msg, msg
+
+
 def test_an_empty_minari_episode_is_skipped(tmp_path):
     root = _minari_with(tmp_path, episode_0__observations=np.zeros((1, 11), np.float32),
                         episode_0__actions=np.zeros((0, 3), np.float32), episode_0__rewards=np.zeros(0, np.float32),
