@@ -20,7 +20,7 @@
 #   tier2   IQL and Q-DOT, seeds 3 and 4, all nine datasets (36 runs, ~10 core-h)
 #   advw    AdvW, all nine, seeds 0-2 (27 runs, ~21 core-h)
 #   tier3   CQL (--warmup-steps 0: no behaviour-cloning phase) and DT, all nine, seeds 0-2; two
-#           sweeps, as only CQL takes the option (54 runs, ~18 core-h)
+#           sweeps, as only CQL takes the option (54 runs, ~430 core-h here: ~8 h per run, a GPU's work)
 #   tier4   IQL and Q-DOT on hopper-medium for 1,000,000 steps, an evaluation every 10,000 steps,
 #           seeds 0-2, into runs_1m/ (6 runs, ~17 core-h)
 #   alpha   Q-DOT's alpha ablation (alpha = 1, 5, 20, 100) on hopper-medium, seeds 0-2, into alpha/
@@ -29,7 +29,8 @@
 #           Python, default .venv-d3rlpy) on the three tier-1a datasets, seed 0, 100k steps, into
 #           reference/<algo>-d3rlpy/<dataset>-s0.jsonl; a complete file is skipped, an incomplete one
 #           is run again from the start (the peer does not resume); pinned to CORES' first CPU
-#           (IQL / TD3+BC ~1 core-h each here, CQL ~9)
+#           (IQL / TD3+BC ~1 core-h each here, CQL ~9; PEER_ALGOS, default "iql td3bc cql", picks
+#           which, e.g. PEER_ALGOS="iql td3bc" where a CQL run cannot finish within a session)
 #
 # TABLE_ROOT: the folder of runs/, runs_1m/, alpha/ and reference/ (default: this one).
 # CORES: comma-separated CPU ids, one pinned single-threaded process each (default 0,1). QDOT_SRC:
@@ -45,6 +46,7 @@ SRC=${QDOT_SRC:-$PWD}
 PY=${PY:-$PWD/.venv/bin/python}
 PARTS=${PARTS:-tier1a tier1b tier2 advw tier3 tier4 alpha}
 PEER_PY=${PEER_PY:-$PWD/.venv-d3rlpy/bin/python}
+PEER_ALGOS=${PEER_ALGOS:-iql td3bc cql}
 DATA=${QDOT_DATA_DIR:-$HOME/.qdot/data}/generated
 DATASETS=$(for e in halfcheetah hopper walker2d; do for k in medium medium-replay medium-expert; do
   printf '%s,' "$e-$k-d4rl-v5"; done; done | sed 's/,$//')
@@ -108,7 +110,7 @@ for part in $PARTS; do
       -- "${TRAIN[@]}" --eval-interval 10000 ;;
     alpha) sweep 0,1,2 100000 --algos qdot --datasets hopper-medium-d4rl-v5 --grid alpha=1,5,20,100 \
       --root "$ROOT/alpha" -- "${TRAIN[@]}" --eval-interval 5000 ;;
-    peers) for algo in iql td3bc cql; do for ds in ${FIRST//,/ }; do peer "$algo" "$ds" 0; done; done ;;
+    peers) for algo in $PEER_ALGOS; do for ds in ${FIRST//,/ }; do peer "$algo" "$ds" 0; done; done ;;
   esac
 done
 exit $FAILED

@@ -308,7 +308,7 @@ def test_against_the_old_table_by_hand(S, tmp_path):
 def test_run_sh_parts_parse_refuse_and_peers_skip_complete_files(tmp_path):
     """run.sh: an unknown part is one line and exit 2 before anything runs; DRY=1 parses a tier's
     sweep and prints the peers' commands, skipping a peer file that ends at step 100000 and running
-    an incomplete one again."""
+    an incomplete one again; PEER_ALGOS picks the peers' algorithms."""
     import subprocess
     import sys
 
@@ -332,6 +332,12 @@ def test_run_sh_parts_parse_refuse_and_peers_skip_complete_files(tmp_path):
                         f"{tmp_path}/data/generated/{HM}.hdf5 --steps 100000 --seed 0 "
                         f"--out {ref}/iql-d3rlpy/{HM}-s0.jsonl")
     assert [ln.split("--algo ")[1].split()[0] for ln in lines if "--algo" in ln] == ["iql", "iql"] + ["td3bc"] * 3 + ["cql"] * 3
+    # PEER_ALGOS picks the peers' algorithms, in its order
+    some = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "peers", "DRY": "1", "PEER_ALGOS": "td3bc iql"},
+                          capture_output=True, text=True)
+    assert some.returncode == 0, some.stderr
+    assert [ln.split("--algo ")[1].split()[0] if "--algo" in ln else "done" for ln in some.stdout.splitlines()] == (
+        ["td3bc"] * 3 + ["iql", "done", "iql"])
     tier = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "tier4", "DRY": "1"}, capture_output=True, text=True)
     assert tier.returncode == 0, tier.stderr
     assert tier.stdout.startswith(f"parsed: 6 runs, 0 done, under {tmp_path}/t/runs_1m")
