@@ -42,6 +42,11 @@ class RunConfig:
     eval_episodes: Optional[int] = None
     """Episodes per evaluation (default: 10, antmaze 100; at most 1000, the stride of the evaluation
     seeds between run seeds)."""
+    eval_workers: int = 0
+    """Evaluate on this many CPU worker processes while training goes on (0: in the training
+    process, between compiled calls). For an accelerator that trains faster than one core simulates.
+    A single seed scores as inline; a checkpoint is written once its step is evaluated, so a killed
+    run resumes from its last evaluated step (qdot/training/async_eval.py)."""
     steps_per_call: int = 1000
     """Updates per compiled call; also the metrics logging interval. Must divide eval_interval."""
     data_dir: Optional[str] = None

@@ -21,7 +21,7 @@ import numpy as np
 from qdot import agents
 from qdot.data.digest import content_sha256
 from qdot.data.loader import Dataset, load_dataset
-from qdot.errors import ConfigError, DataError, refuse_file_in_the_way
+from qdot.errors import ConfigError, DataError, DivergenceError, refuse_file_in_the_way
 from qdot.training import checkpoint, evaluation, finite, loggers, loop, validate
 from qdot.training.config import RunConfig
 from qdot.training.progress import TrainingProgress
@@ -211,7 +211,19 @@ def _train_locked(run, runs, workdirs, algo, dataset, transitions, fresh, resume
     label = f"{run.algo} {run.dataset} s{','.join(str(r.seed) for r in runs)}"
     progress = TrainingProgress(run.progress, run.steps, step, label)
     last_score, train_time, trained, eval_time = None, 0.0, 0, 0.0
+
+    def write(at: int, returns, states) -> Optional[float]:  # an evaluated step: its records, then checkpoints
+        score = _record_and_checkpoint(runs, workdirs, dataset, at, returns, states, logs)
+        last_checkpoint[:] = [at] * len(workdirs)
+        return score
+
+    evaluator = None
     try:
+        if run.eval_workers:  # evaluations on CPU worker processes (qdot.training.async_eval)
+            from qdot.training.async_eval import AsyncEvaluator
+
+            evaluator = AsyncEvaluator(run.eval_workers, run.algo, agent_config, transitions.obs_dim,
+                                       transitions.act_dim, dataset.env_id, dataset.max_episode_steps, write)
         while step < run.steps:
             n = min(run.steps_per_call, run.steps - step)
             t0 = time.perf_counter()
@@ -220,16 +232,30 @@ def _train_locked(run, runs, workdirs, algo, dataset, transitions, fresh, resume
             dt = time.perf_counter() - t0
             step += n
             train_time, trained = train_time + dt, trained + n
-            finite.check_chunk(group.unpack(agents_, keys)[0], per_seed, workdirs, step, n, last_checkpoint)
+            try:
+                finite.check_chunk(group.unpack(agents_, keys)[0], per_seed, workdirs, step, n, last_checkpoint)
+            except DivergenceError:
+                if evaluator is None or not evaluator.pending:
+                    raise
+                evaluator.drain(block=True)  # the pending steps were finite: write them, then refuse
+                finite.check_chunk(group.unpack(agents_, keys)[0], per_seed, workdirs, step, n, last_checkpoint)
             for lg, m in zip(logs, per_seed):
                 lg.log_metrics({"step": step, **m, "updates_per_s": n / dt})
             if step % run.eval_interval == 0 or step == run.steps:
                 t0 = time.perf_counter()
-                last_score = _evaluate_and_checkpoint(group, agents_, keys, runs, workdirs, dataset, step, logs)
+                if evaluator is None:
+                    last_score = _evaluate_and_checkpoint(group, agents_, keys, runs, workdirs, dataset, step, write)
+                else:
+                    agents_list, keys_list = group.unpack(agents_, keys)
+                    evaluator.submit(step, agents_list, keys_list, runs)
+                    last_score = _latest(evaluator.drain(block=step == run.steps), last_score)
                 eval_time += time.perf_counter() - t0
-                last_checkpoint = [step] * len(workdirs)
+            elif evaluator is not None:
+                last_score = _latest(evaluator.drain(), last_score)
             progress.update(step, n / dt, last_score)
     finally:
+        if evaluator is not None:
+            evaluator.close()
         progress.close()
         for lg in logs:
             lg.close()
@@ -254,9 +280,9 @@ def _train_locked(run, runs, workdirs, algo, dataset, transitions, fresh, resume
     return finals
 
 
-def _evaluate_and_checkpoint(group, agents_, keys, runs, workdirs, dataset: Dataset, step: int, logs):
+def _evaluate_and_checkpoint(group, agents_, keys, runs, workdirs, dataset: Dataset, step: int, write):
     """All seeds' evaluation episodes in lockstep (one batched policy call per time step), then
-    one atomic checkpoint per seed. Returns the mean normalised score (for the progress bar)."""
+    ``write`` (:func:`_record_and_checkpoint`). Returns the mean normalised score (for the progress bar)."""
     episodes = runs[0].eval_episodes
     seeds = [s for r in runs for s in evaluation.episode_seeds(r.seed, episodes)]
     k = len(runs)
@@ -267,15 +293,26 @@ def _evaluate_and_checkpoint(group, agents_, keys, runs, workdirs, dataset: Data
     if group.algo.step_context is not None:  # a context per episode (DT), kept across the steps
         policy = group.context_policy(agents_, episodes)
     returns = evaluation.run_episodes(policy, dataset.env_id, seeds, dataset.max_episode_steps).reshape(k, episodes)
+    states = [{"agent": agent, "key": key, "step": np.int64(step)} for agent, key in zip(*group.unpack(agents_, keys))]
+    return write(step, list(returns), states)
+
+
+def _latest(score, before):
+    return before if score is None else score
+
+
+def _record_and_checkpoint(runs, workdirs, dataset: Dataset, step: int, returns, states, logs) -> Optional[float]:
+    """One evaluated step: each seed's record in evaluations.jsonl, then its atomic checkpoint.
+    Returns the mean normalised score (None where the dataset has no reference returns)."""
     scores = []
-    for i, (agent, key) in enumerate(zip(*group.unpack(agents_, keys))):
+    for i, state in enumerate(states):
         norm = dataset.normalize(returns[i])
         record = {"step": step, "return": float(returns[i].mean()), "returns": returns[i].tolist(),
                   "normalized_score": None if norm is None else float(norm.mean()),
                   "normalized_scores": None if norm is None else norm.tolist(),
                   "protocol": dataset.score.protocol, "scale": dataset.score.scale}
         logs[i].log_evaluation(record)
-        checkpoint.save(workdirs[i], {"agent": agent, "key": key, "step": np.int64(step)})
+        checkpoint.save(workdirs[i], state)
         scores.append(record["normalized_score"])
     return None if None in scores else float(np.mean(scores))
 

@@ -23,6 +23,8 @@ MAX_SEED = (1 << 31) - 1
 #: Optax's step counts (the learning-rate schedules) are int32 when JAX runs without x64
 MAX_STEPS = (1 << 31) - 1
 MAX_WIDTH = 1 << 16
+#: Evaluation worker processes (--eval-workers): more than any machine here has cores.
+MAX_EVAL_WORKERS = 1024
 
 # (lower, lower inclusive, upper, upper inclusive) per hyperparameter name, for every algorithm.
 _UNIT_OPEN = (0.0, False, 1.0, False)
@@ -140,6 +142,7 @@ def validate_run(run, seeds: list[int]) -> None:
     check_int("eval_interval", run.eval_interval, 1, optional=True)
     check_eval_episodes("eval_episodes", run.eval_episodes, optional=True)
     check_int("steps_per_call", run.steps_per_call, 1, MAX_STEPS_PER_CALL)
+    check_int("eval_workers", run.eval_workers, 0, MAX_EVAL_WORKERS)
     clip = run.preprocessing.clip_actions
     if clip is not None:
         check_float("clip_actions", clip, _POSITIVE)

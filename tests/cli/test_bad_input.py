@@ -185,6 +185,7 @@ def _corpus(tmp: Path) -> dict:
     arg_case("options", "eval_interval_not_multiple", ["--eval-interval", "15", "--steps-per-call", "10"],
              ["--eval-interval 15", "--steps-per-call 10", "multiple"])
     arg_case("options", "steps_per_call_0", ["--steps-per-call", "0"], ["--steps-per-call 0"])
+    arg_case("options", "eval_workers_negative", ["--eval-workers=-1"], ["--eval-workers -1", "[0, 1024]"])
     arg_case("options", "hidden_dims_0", ["--hidden-dims", "0"], ["--hidden-dims 0"])
     arg_case("options", "unknown_env", ["--env-id", "NoSuchEnv-v0"], ["NoSuchEnv-v0", "cannot be created"])
     arg_case("options", "unknown_algo", ["--algo", "nope"], ["--algo nope", "unknown algorithm"])
