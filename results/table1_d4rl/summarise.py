@@ -19,6 +19,8 @@ implementation's scores, ``benchmarks/peers/d3rlpy_scores.py``). What it writes:
   P(Q-DOT > X) with its CI ("not separable" where the CI contains 0.5);
 * the rank of Q-DOT's locomotion total among the columns that have one, and per column its
   distance from the paper's total on the same rows;
+* whether each cell was still learning when the 100k budget ended (:func:`trends`: the last three
+  evaluations minus the three at the middle, per seed, with a bootstrap CI over seeds);
 * tier 4 (1M steps, against the paper's +10.4 of Q-DOT over IQL on hopper-medium), the alpha
   ablation, the transport of low-return trajectories, core-hours per column, the runs' commits and
   the peer's scores beside ours (re-normalised on D4RL's scale from the peer's returns).
@@ -324,6 +326,34 @@ def reference_comparison(ref_root: Path, t: dict) -> dict:
     return out
 
 
+#: "Still learning at 100k?": the mean of the last three evaluations against the mean of the three
+#: around the run's middle (45k, 50k, 55k), per seed.
+TREND_LATE, TREND_MIDDLE = (90_000, 95_000, 100_000), (45_000, 50_000, 55_000)
+
+
+def trends(runs_root: Path) -> dict:
+    """Per dataset and column, whether its runs were still improving when the budget ended: each
+    seed's mean normalised score at TREND_LATE minus its mean at TREND_MIDDLE, their mean over seeds
+    with a bootstrap 95% CI over seeds; "rising" or "falling" when the CI excludes 0, else "flat or
+    not separable". Per column, how many datasets fall in each class."""
+    per = defaultdict(dict)
+    for r in base().finished(runs_root):
+        by = {e["step"]: e["normalized_score"] for e in r.evaluations if e.get("normalized_score") is not None}
+        if all(k in by for k in TREND_LATE + TREND_MIDDLE):
+            per[(r.dataset, r.algo)][r.seed] = (float(np.mean([by[k] for k in TREND_LATE]))
+                                                - float(np.mean([by[k] for k in TREND_MIDDLE])))
+    cells, counts = {}, defaultdict(lambda: {"rising": 0, "falling": 0, "flat or not separable": 0})
+    order = lambda kv: (DATASETS.index(kv[0][0]) if kv[0][0] in DATASETS else len(DATASETS), kv[0][0],  # noqa: E731
+                        ALGO_ORDER.index(kv[0][1]) if kv[0][1] in ALGO_ORDER else len(ALGO_ORDER), kv[0][1])
+    for (d, a), by_seed in sorted(per.items(), key=order):
+        x = [by_seed[k] for k in sorted(by_seed)]
+        ci = bootstrap_ci([x])
+        word = "flat or not separable" if ci is None or ci[0] <= 0 <= ci[1] else ("rising" if ci[0] > 0 else "falling")
+        cells[f"{d}|{a}"] = {"seeds": sorted(by_seed), "diff": float(np.mean(x)), "ci": ci, "verdict": word}
+        counts[a][word] += 1
+    return {"late": list(TREND_LATE), "middle": list(TREND_MIDDLE), "cells": cells, "per_column": dict(counts)}
+
+
 def core_hours(runs_root: Path, root_1m: Path, alpha_root: Path) -> dict:
     """Core-hours of the finished runs per column (the old table's core_seconds: training from the
     logged rates, evaluation from final.json), tier 4 and the ablation apart."""
@@ -397,7 +427,7 @@ def summary(root: Path = HERE, transport: bool = True, rliable: bool = True,
             "rliable": rliable_summary(runs) if rliable else None,
             "tier4": tier4(t, t1m), "alpha": alpha_summary(alpha),
             "transport": [base().transport_stats(d) for d in transport_runs(runs)] if transport else [],
-            "core_hours": core_hours(runs, r1m, alpha),
+            "trends": trends(runs), "core_hours": core_hours(runs, r1m, alpha),
             "reference": reference_comparison(root / "reference", t),
             "old_table": old_comparison(t, old_root)}, t
 
@@ -544,6 +574,22 @@ def render_sections(s: dict) -> str:
         out += [f"| {x['dataset']} | {x['trajectories']} | {x['pearson_r']:.3f} | {x['distance_low_quarter']:.4f} | "
                 f"{x['distance_high_quarter']:.4f} |" for x in s["transport"]]
         out.append("")
+    tr = s.get("trends") or {}
+    if tr.get("cells"):
+        late, mid = (", ".join(f"{k // 1000}k" for k in tr[x]) for x in ("late", "middle"))
+        out += [f"### still learning at 100k? the last three evaluations ({late}) minus the three at the middle ({mid})",
+                "", "| dataset | column | seeds | late − middle [95% CI] | |", "|---|---|---|---|---|"]
+        for key, v in tr["cells"].items():
+            d, a = key.split("|")
+            out.append(f"| {d} | {ALGO_NAMES[a]} | {','.join(map(str, v['seeds']))} | {_f(v['diff'], True)} "
+                       f"{_ci(v['ci'])} | {v['verdict']} |")
+        out += ["", "| column | rising | falling | flat or not separable |", "|---|---|---|---|"]
+        out += [f"| {ALGO_NAMES[a]} | {c['rising']} | {c['falling']} | {c['flat or not separable']} |"
+                for a, c in sorted(tr["per_column"].items(), key=lambda kv: ALGO_ORDER.index(kv[0]))]
+        out += ["", "Per seed, the mean normalised score of the late evaluations minus that of the middle ones; "
+                    "the mean over seeds, with a percentile bootstrap 95% CI over seeds (10000 resamples, seed 0). "
+                    "\"rising\" / \"falling\": the CI excludes 0. A rising cell was still learning when the "
+                    "100k budget (and its compressed schedules) ended.", ""]
     out += ["### core-hours of the finished runs", "", "| column | core-hours |", "|---|---|"]
     out += [f"| {ALGO_NAMES.get(k.split(' ')[0], k.split(' ')[0])}{k[len(k.split(' ')[0]):]} | {v:.2f} |"
             for k, v in s["core_hours"].items()]

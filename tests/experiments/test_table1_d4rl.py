@@ -341,3 +341,41 @@ def test_run_sh_parts_parse_refuse_and_peers_skip_complete_files(tmp_path):
     tier = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "tier4", "DRY": "1"}, capture_output=True, text=True)
     assert tier.returncode == 0, tier.stderr
     assert tier.stdout.startswith(f"parsed: 6 runs, 0 done, under {tmp_path}/t/runs_1m")
+
+
+def _curve(middle: float, late: float) -> list[float]:
+    """20 evaluations (every 5k): 0 everywhere but `middle` at 45k-55k and `late` at 90k-100k."""
+    v = [0.0] * 20
+    v[8:11] = [middle - 1.0, middle, middle + 1.0]  # 45k, 50k, 55k: mean `middle`
+    v[17:20] = [late + 2.0, late, late - 2.0]  # 90k, 95k, 100k: mean `late`
+    return v
+
+
+@pytest.mark.fast
+def test_trends_late_minus_middle_by_hand(S, tmp_path):
+    runs = tmp_path / "runs"
+    _run(runs, "iql", HM, 0, _curve(10.0, 30.0))  # +20
+    _run(runs, "iql", HM, 1, _curve(10.0, 20.0))  # +10
+    _run(runs, "qdot", HM, 0, _curve(40.0, 35.0))  # -5
+    _run(runs, "qdot", HM, 1, _curve(40.0, 25.0))  # -15
+    _run(runs, "bc", HM, 0, _curve(5.0, 0.0))  # -5
+    _run(runs, "bc", HM, 1, _curve(5.0, 10.0))  # +5
+    _run(runs, "td3bc", WM, 0, _curve(1.0, 9.0))  # one seed: no CI
+    _run(runs, "pbc", WM, 0, [50.0] * 10)  # every 10k: no 45k or 55k evaluation, left out
+    tr = S.trends(runs)
+    c = tr["cells"]
+    # two seeds: resampled means (a, a), (a, b), (b, b) w.p. 1/4, 1/2, 1/4, so the CI is [min, max]
+    assert c[f"{HM}|iql"] == {"seeds": [0, 1], "diff": 15.0, "ci": [10.0, 20.0], "verdict": "rising"}
+    assert c[f"{HM}|qdot"] == {"seeds": [0, 1], "diff": -10.0, "ci": [-15.0, -5.0], "verdict": "falling"}
+    assert c[f"{HM}|bc"]["ci"] == [-5.0, 5.0] and c[f"{HM}|bc"]["verdict"] == "flat or not separable"
+    assert c[f"{WM}|td3bc"] == {"seeds": [0], "diff": 8.0, "ci": None, "verdict": "flat or not separable"}
+    assert f"{WM}|pbc" not in c
+    # in the table's order: datasets as DATASETS lists them, columns as the paper's
+    assert list(c) == [f"{HM}|bc", f"{HM}|iql", f"{HM}|qdot", f"{WM}|td3bc"]
+    assert tr["per_column"]["iql"] == {"rising": 1, "falling": 0, "flat or not separable": 0}
+    assert tr["per_column"]["qdot"]["falling"] == 1 and tr["per_column"]["td3bc"]["flat or not separable"] == 1
+    s, _ = S.summary(tmp_path, transport=False, rliable=False, old_root=tmp_path / "nowhere")
+    assert s["trends"] == tr
+    md = S.render_sections(s)
+    assert f"| {HM} | IQL | 0,1 | +15.0 [+10.0, +20.0] | rising |" in md
+    assert "| Q-DOT | 0 | 1 | 0 |" in md
