@@ -119,3 +119,19 @@ def test_divergence_writes_the_pending_steps_first(data, tmp_path, monkeypatch):
     from qdot.training.api import load_run
 
     assert load_run(w).step == 20
+
+
+def test_a_context_policy_dt_scores_exactly_as_inline(data, tmp_path, capsys):
+    """Decision Transformer keeps a context per episode (a StatefulPolicy): the worker's episodes
+    carry it as the training process's do."""
+    tiny = ["--embed-dim", "16", "--n-layers", "1", "--context-len", "4"]
+    a, b = tmp_path / "inline", tmp_path / "workers"
+    for w, extra in ((a, []), (b, ["--eval-workers", "1"])):
+        argv = _argv(data, w, *tiny, *extra)
+        argv[argv.index("iql")] = "dt"
+        argv[argv.index("--steps") + 1] = "20"
+        i = argv.index("--hidden-dims")
+        del argv[i:i + 3]
+        main(argv)
+    assert (b / "evaluations.jsonl").read_bytes() == (a / "evaluations.jsonl").read_bytes()
+    assert [e["step"] for e in _evals(b)] == [10, 20]
