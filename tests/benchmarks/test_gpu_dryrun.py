@@ -5,6 +5,7 @@ that the test takes tens of seconds; the full dry run is `DRY_RUN=1 bash benchma
 import json
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -15,7 +16,9 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.mark.slow
 def test_gpu_script_dry_run(tmp_path):
     out = tmp_path / "gpu"
-    env = {**os.environ, "DRY_RUN": "1", "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"}
+    # PYTHON: the interpreter running the tests (gpu.sh's default, python3, is another one where the
+    # virtual environment is not activated)
+    env = {**os.environ, "PYTHON": sys.executable, "DRY_RUN": "1", "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"}
     run = subprocess.run(["bash", str(ROOT / "benchmarks" / "gpu.sh"), "--algos", "iql", "--batches", "256",
                           "--ks", "1,2", "--out", str(out)], cwd=ROOT, env=env, capture_output=True, text=True,
                          timeout=600)
