@@ -322,8 +322,20 @@ def reference_comparison(ref_root: Path, t: dict) -> dict:
                                 "last3": float(np.mean([e.get("normalized", np.nan) for e in evals[-3:]])),
                                 "ref_scale": head.get("ref_scale", "dataset (no ref_scale in the header)")},
             "qdot_same_seed": same,
-            "qdot_over_seeds": None if cell is None else {m: base().spread(cell[m]) for m, _ in METRICS}}
+            "qdot_over_seeds": None if cell is None else {m: base().spread(cell[m]) for m, _ in METRICS},
+            "within_seed_noise": seed_noise(cell["last3"] if cell else [], float(np.mean(sc[-3:])))}
     return out
+
+
+def seed_noise(ours, peer: float) -> dict | None:
+    """Whether a peer's score lies within qdot's seed noise: qdot's mean over seeds ± 2 sample
+    standard deviations (None with fewer than 2 seeds: no spread to judge by)."""
+    if len(ours) < 2:
+        return None
+    x = np.asarray(ours, dtype=np.float64)
+    m, sd = float(x.mean()), float(x.std(ddof=1))
+    band = [m - 2 * sd, m + 2 * sd]
+    return {"band": band, "within": bool(band[0] <= peer <= band[1])}
 
 
 #: "Still learning at 100k?": the mean of the last three evaluations against the mean of the three
@@ -615,7 +627,8 @@ def render_sections(s: dict) -> str:
     if s["reference"]:
         out += ["### qdot against an independent implementation (same data, 100k steps, D4RL's scale)", "",
                 "| algorithm | dataset | seed | peer: final | peer: last three | qdot, same seed: final | "
-                "qdot, same seed: last three | qdot over seeds: last three |", "|---|---|---|---|---|---|---|---|"]
+                "qdot, same seed: last three | qdot over seeds: last three | peer within qdot's seed noise? |",
+                "|---|---|---|---|---|---|---|---|---|"]
         for v in s["reference"].values():
             same, over = v["qdot_same_seed"], v["qdot_over_seeds"]
             one = lambda m: "–" if same is None else f"{same[m]:.1f}"  # noqa: E731, B023
@@ -623,11 +636,19 @@ def render_sections(s: dict) -> str:
                                                    f"({over['last3']['seeds']} seeds)")
             out.append(f"| {ALGO_NAMES.get(v['algo'], v['algo'])} | {v['dataset']} | {v['seed']} | "
                        f"{v['peer']} {v['peer_score']['final']:.1f} | {v['peer_score']['last3']:.1f} | "
-                       f"{one('final')} | {one('last3')} | {seeds_cell} |")
+                       f"{one('final')} | {one('last3')} | {seeds_cell} | {_noise(v['within_seed_noise'])} |")
         out += ["", "The peer's scores recomputed from its returns on D4RL's reference scale (its own `normalized`, "
                     "on the scale its header names, is kept in summary.json as peer_normalized); its last three "
-                    "are its last three evaluations.", ""]
+                    "are its last three evaluations. Seed noise: qdot's mean over seeds ± 2 sample standard "
+                    "deviations of the last three; a peer outside it disagrees beyond seed noise (a single peer "
+                    "seed, so a lead, not a test).", ""]
     return "\n".join(out) + "\n"
+
+
+def _noise(v) -> str:
+    if v is None:
+        return "– (fewer than 2 seeds)"
+    return f"{'yes' if v['within'] else '**no**'} [{v['band'][0]:.1f}, {v['band'][1]:.1f}]"
 
 
 def figures(root: Path, out: Path) -> list[Path]:
