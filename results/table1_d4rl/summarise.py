@@ -14,7 +14,8 @@ implementation's scores, ``benchmarks/peers/d3rlpy_scores.py``). What it writes:
   on every dataset of the sum;
 * Q-DOT − IQL paired by dataset and seed, per dataset and in total (the sum of the per-dataset mean
   differences), with a stratified-bootstrap 95% CI (seeds resampled within each dataset) and a
-  two-sided sign-flip permutation p-value; a CI that contains 0 is written "not separable";
+  two-sided sign-flip permutation p-value; a CI that contains 0, or a p of 0.05 or more, is written
+  "not separable";
 * rliable's IQM (95% CI) of every column with runs on all the datasets Q-DOT has runs on, and
   P(Q-DOT > X) with its CI ("not separable" where the CI contains 0.5);
 * the rank of Q-DOT's locomotion total among the columns that have one, and per column its
@@ -153,9 +154,16 @@ def sign_flip_p(strata, exact_max: int = FLIP_EXACT_MAX, mc: int = FLIP_MC, seed
     return {"p": (hits + 1) / (mc + 1), "method": "monte_carlo", "flips": mc, "seed": seed, "pairs": n}
 
 
-def verdict(ci, a: str = "Q-DOT", b: str = "IQL", null: float = 0.0) -> str:
-    """``a > b`` or ``b > a`` when the CI excludes ``null``, else "not separable" (also without a CI)."""
-    if ci is None or ci[0] <= null <= ci[1]:
+#: An order is drawn only where the test rejects too (two-sided, at this level).
+TEST_LEVEL = 0.05
+
+
+def verdict(ci, a: str = "Q-DOT", b: str = "IQL", null: float = 0.0, p: float | None = None) -> str:
+    """``a > b`` or ``b > a`` when the CI excludes ``null`` and, where a test's ``p`` is given, it is
+    below TEST_LEVEL; else "not separable" (also without a CI). With 3 pairs the percentile bootstrap
+    excludes 0 whenever the differences agree in sign, while the sign-flip p is 0.25 at the least:
+    the CI alone would order what the test cannot."""
+    if ci is None or ci[0] <= null <= ci[1] or (p is not None and p >= TEST_LEVEL):
         return "not separable"
     return f"{a} > {b}" if ci[0] > null else f"{b} > {a}"
 
@@ -170,8 +178,9 @@ def paired_diffs(t: dict, d: str, a: str = "qdot", b: str = "iql") -> dict:
 
 
 def _paired(strata: list) -> dict:
-    return {"diff": float(sum(np.mean(x) for x in strata)), "ci": (ci := bootstrap_ci(strata)),
-            "sign_flip": sign_flip_p(strata), "verdict": verdict(ci)}
+    ci, sf = bootstrap_ci(strata), sign_flip_p(strata)
+    return {"diff": float(sum(np.mean(x) for x in strata)), "ci": ci, "sign_flip": sf,
+            "verdict": verdict(ci, p=sf["p"])}
 
 
 def qdot_minus_iql(t: dict, datasets=DATASETS, paper: bool = True) -> dict:
@@ -346,23 +355,30 @@ TREND_LATE, TREND_MIDDLE = (90_000, 95_000, 100_000), (45_000, 50_000, 55_000)
 def trends(runs_root: Path) -> dict:
     """Per dataset and column, whether its runs were still improving when the budget ended: each
     seed's mean normalised score at TREND_LATE minus its mean at TREND_MIDDLE, their mean over seeds
-    with a bootstrap 95% CI over seeds; "rising" or "falling" when the CI excludes 0, else "flat or
-    not separable". Per column, how many datasets fall in each class."""
+    with a bootstrap 95% CI over seeds and the sign-flip test; "rising" or "falling" when the CI
+    excludes 0 and p < TEST_LEVEL, else "flat or not separable" (with 3 seeds always: p >= 0.25).
+    ``up``: how many seeds rose. Per column, how many datasets fall in each class, and on how many
+    every seed rose."""
     per = defaultdict(dict)
     for r in base().finished(runs_root):
         by = {e["step"]: e["normalized_score"] for e in r.evaluations if e.get("normalized_score") is not None}
         if all(k in by for k in TREND_LATE + TREND_MIDDLE):
             per[(r.dataset, r.algo)][r.seed] = (float(np.mean([by[k] for k in TREND_LATE]))
                                                 - float(np.mean([by[k] for k in TREND_MIDDLE])))
-    cells, counts = {}, defaultdict(lambda: {"rising": 0, "falling": 0, "flat or not separable": 0})
+    cells = {}
+    counts = defaultdict(lambda: {"rising": 0, "falling": 0, "flat or not separable": 0, "every seed up": 0})
     order = lambda kv: (DATASETS.index(kv[0][0]) if kv[0][0] in DATASETS else len(DATASETS), kv[0][0],  # noqa: E731
                         ALGO_ORDER.index(kv[0][1]) if kv[0][1] in ALGO_ORDER else len(ALGO_ORDER), kv[0][1])
     for (d, a), by_seed in sorted(per.items(), key=order):
         x = [by_seed[k] for k in sorted(by_seed)]
-        ci = bootstrap_ci([x])
-        word = "flat or not separable" if ci is None or ci[0] <= 0 <= ci[1] else ("rising" if ci[0] > 0 else "falling")
-        cells[f"{d}|{a}"] = {"seeds": sorted(by_seed), "diff": float(np.mean(x)), "ci": ci, "verdict": word}
+        ci, sf = bootstrap_ci([x]), sign_flip_p([x])
+        word = {"not separable": "flat or not separable", "up > down": "rising", "down > up": "falling"}[
+            verdict(ci, "up", "down", p=sf["p"])]
+        up = int(sum(v > 0 for v in x))
+        cells[f"{d}|{a}"] = {"seeds": sorted(by_seed), "diff": float(np.mean(x)), "ci": ci, "sign_flip": sf,
+                             "up": up, "verdict": word}
         counts[a][word] += 1
+        counts[a]["every seed up"] += int(up == len(x))
     return {"late": list(TREND_LATE), "middle": list(TREND_MIDDLE), "cells": cells, "per_column": dict(counts)}
 
 
@@ -525,10 +541,10 @@ def render_sections(s: dict) -> str:
                 f"listed. 95% CI: percentile bootstrap, seeds resampled within each dataset ({b['reps']} resamples, "
                 f"seed {b['seed']}). p: two-sided sign-flip permutation test (every flip up to {FLIP_EXACT_MAX} "
                 f"pairs, else {FLIP_MC} random flips, seed {FLIP_SEED}). \"not separable\": the CI contains 0, or "
-                f"there is none (a dataset with a single pair); otherwise the order the CI shows. With 3 pairs the "
-                f"percentile bootstrap excludes 0 whenever the three differences agree in sign, while the "
-                f"sign-flip p is then 0.25 at the least: read a dataset's order with its p. Paper: Q-DOT − IQL "
-                f"in its Table 1.", ""]
+                f"there is none (a dataset with a single pair), or p >= {TEST_LEVEL:g}; otherwise the order the CI "
+                f"shows. With 3 pairs the percentile bootstrap excludes 0 whenever the three differences agree in "
+                f"sign, while the sign-flip p is then 0.25 at the least, so one dataset's 3 seeds never order two "
+                f"columns. Paper: Q-DOT − IQL in its Table 1.", ""]
     for m, title in METRICS:
         rk = s["ranking"][m]
         out += [f"### locomotion totals and distance from the paper ({title})", ""]
@@ -590,18 +606,21 @@ def render_sections(s: dict) -> str:
     if tr.get("cells"):
         late, mid = (", ".join(f"{k // 1000}k" for k in tr[x]) for x in ("late", "middle"))
         out += [f"### still learning at 100k? the last three evaluations ({late}) minus the three at the middle ({mid})",
-                "", "| dataset | column | seeds | late − middle [95% CI] | |", "|---|---|---|---|---|"]
+                "", "| dataset | column | seeds | late − middle [95% CI] | p | seeds up | |",
+                "|---|---|---|---|---|---|---|"]
         for key, v in tr["cells"].items():
             d, a = key.split("|")
             out.append(f"| {d} | {ALGO_NAMES[a]} | {','.join(map(str, v['seeds']))} | {_f(v['diff'], True)} "
-                       f"{_ci(v['ci'])} | {v['verdict']} |")
-        out += ["", "| column | rising | falling | flat or not separable |", "|---|---|---|---|"]
-        out += [f"| {ALGO_NAMES[a]} | {c['rising']} | {c['falling']} | {c['flat or not separable']} |"
-                for a, c in sorted(tr["per_column"].items(), key=lambda kv: ALGO_ORDER.index(kv[0]))]
+                       f"{_ci(v['ci'])} | {_p(v['sign_flip'])} | {v['up']} of {len(v['seeds'])} | {v['verdict']} |")
+        out += ["", "| column | rising | falling | flat or not separable | every seed up |", "|---|---|---|---|---|"]
+        out += [f"| {ALGO_NAMES[a]} | {c['rising']} | {c['falling']} | {c['flat or not separable']} | "
+                f"{c['every seed up']} |" for a, c in sorted(tr["per_column"].items(), key=lambda kv: ALGO_ORDER.index(kv[0]))]
         out += ["", "Per seed, the mean normalised score of the late evaluations minus that of the middle ones; "
-                    "the mean over seeds, with a percentile bootstrap 95% CI over seeds (10000 resamples, seed 0). "
-                    "\"rising\" / \"falling\": the CI excludes 0. A rising cell was still learning when the "
-                    "100k budget (and its compressed schedules) ended.", ""]
+                    "the mean over seeds, with a percentile bootstrap 95% CI over seeds (10000 resamples, seed 0) "
+                    "and the two-sided sign-flip test. \"rising\" / \"falling\": the CI excludes 0 and "
+                    f"p < {TEST_LEVEL:g}; with 3 seeds p is 0.25 at the least, so no cell is ordered and \"seeds "
+                    "up\" says how many rose. A rising cell was still learning when the 100k budget (and its "
+                    "compressed schedules) ended.", ""]
     out += ["### core-hours of the finished runs", "", "| column | core-hours |", "|---|---|"]
     out += [f"| {ALGO_NAMES.get(k.split(' ')[0], k.split(' ')[0])}{k[len(k.split(' ')[0]):]} | {v:.2f} |"
             for k, v in s["core_hours"].items()]

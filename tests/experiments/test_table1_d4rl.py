@@ -87,6 +87,9 @@ def test_bootstrap_ci_bounds(S):
     ci = S.bootstrap_ci([[2.0, 4.0, 9.0]])
     assert 2.0 <= ci[0] < 5.0 < ci[1] <= 9.0 and S.verdict(ci) == "Q-DOT > IQL"
     assert S.verdict([-3.0, -0.5]) == "IQL > Q-DOT" and S.verdict([0.0, 2.0]) == "not separable"
+    # with the test's p: an order only where it is below 0.05 too
+    assert S.verdict([1.0, 2.0], p=0.25) == "not separable" and S.verdict([1.0, 2.0], p=0.01) == "Q-DOT > IQL"
+    assert S.verdict([-3.0, -0.5], p=0.049) == "IQL > Q-DOT" and S.verdict([-3.0, -0.5], p=0.05) == "not separable"
     assert S.bootstrap_ci([[4.0]]) is None and S.verdict(None) == "not separable"
     assert S.bootstrap_ci([[2.0, 4.0, 9.0]]) == ci  # fixed seed
 
@@ -137,8 +140,10 @@ def test_table_pairs_totals_rank_and_text(S, tmp_path):
     assert g[HM]["final"]["ci"][0] == -1.0 and g[HM]["final"]["verdict"] == "not separable"
     # |10 + 2 - 1| = 11: reached by (10, 2, -1), (10, 2, 1) and their negatives, 4 of 8 flips
     assert g[HM]["final"]["sign_flip"]["p"] == 0.5
-    assert g[WM]["final"]["diff"] == pytest.approx(5.0) and g[WM]["final"]["verdict"] == "Q-DOT > IQL"
-    assert g[WM]["final"]["sign_flip"]["p"] == 0.25 and g[WM]["last3"]["diff"] == pytest.approx(5.0)
+    # three positive pairs: the CI [2, 9] excludes 0, but their sign-flip p is 0.25, so no order
+    assert g[WM]["final"]["diff"] == pytest.approx(5.0) and g[WM]["final"]["ci"] == [2.0, 9.0]
+    assert g[WM]["final"]["sign_flip"]["p"] == 0.25 and g[WM]["final"]["verdict"] == "not separable"
+    assert g[WM]["last3"]["diff"] == pytest.approx(5.0)
     assert g[HM]["paper"] == 10.4 and g[HM]["seeds"] == [0, 1, 2] and g[HM]["complete"]
     tot = s["qdot_minus_iql"]["total"]
     assert tot["complete"] and tot["final"]["diff"] == pytest.approx(11 / 3 + 5.0 + 7 * 1.0)
@@ -180,7 +185,7 @@ def test_table_pairs_totals_rank_and_text(S, tmp_path):
     assert row("*paper: locomotion total*")[cols.index("CQL")] == "698.5"
     pair = lambda d: next(x for x in md if x.startswith(f"| {d} | 0,1,2 |"))  # noqa: E731
     assert "not separable" in pair(HM) and "Q-DOT > IQL" not in pair(HM).split("|")[5]
-    assert pair(WM).split("|")[5].strip() == "Q-DOT > IQL" and "+5.0 [" in pair(WM)
+    assert pair(WM).split("|")[5].strip() == "not separable" and "+5.0 [" in pair(WM)
     assert any(x.startswith("Q-DOT ranks 2 of 3 columns") for x in md)
     tex = (tmp_path / "table.tex").read_text()
     assert "\\textbf{279.0}" in tex and "paper: hopper-medium-v2" in tex
@@ -208,7 +213,9 @@ def test_tier4_alpha_peers_and_empty_columns(S, tmp_path):
     assert t4["paper_qdot_minus_iql"] == 10.4
     assert t4["qdot_minus_iql_1m"]["final"]["diffs"] == [10.0, 15.0, 5.0]
     assert t4["qdot_minus_iql_1m"]["final"]["diff"] == pytest.approx(10.0)
-    assert t4["qdot_minus_iql_1m"]["final"]["verdict"] == "Q-DOT > IQL"  # every resample lies in [5, 15]
+    # every resample lies in [5, 15], but 3 pairs give p = 0.25 at the least: not separable
+    assert t4["qdot_minus_iql_1m"]["final"]["ci"][0] >= 5.0 and t4["qdot_minus_iql_1m"]["final"]["sign_flip"]["p"] == 0.25
+    assert t4["qdot_minus_iql_1m"]["final"]["verdict"] == "not separable"
     assert t4["qdot_minus_iql_100k"]["final"]["diffs"] == [10.0, 8.0]
     assert t4["qdot_minus_iql_100k"]["final"]["ci"] == [8.0, 10.0]
     assert t4["cells_1m"]["qdot"]["last3"]["mean"] == pytest.approx(245 / 3)
@@ -361,8 +368,8 @@ def _curve(middle: float, late: float) -> list[float]:
 @pytest.mark.fast
 def test_trends_late_minus_middle_by_hand(S, tmp_path):
     runs = tmp_path / "runs"
-    _run(runs, "iql", HM, 0, _curve(10.0, 30.0))  # +20
-    _run(runs, "iql", HM, 1, _curve(10.0, 20.0))  # +10
+    for seed in range(6):  # six seeds, each +10 .. +15: CI above 0 and sign-flip p = 2/64
+        _run(runs, "iql", HM, seed, _curve(10.0, 20.0 + seed))
     _run(runs, "qdot", HM, 0, _curve(40.0, 35.0))  # -5
     _run(runs, "qdot", HM, 1, _curve(40.0, 25.0))  # -15
     _run(runs, "bc", HM, 0, _curve(5.0, 0.0))  # -5
@@ -371,18 +378,25 @@ def test_trends_late_minus_middle_by_hand(S, tmp_path):
     _run(runs, "pbc", WM, 0, [50.0] * 10)  # every 10k: no 45k or 55k evaluation, left out
     tr = S.trends(runs)
     c = tr["cells"]
-    # two seeds: resampled means (a, a), (a, b), (b, b) w.p. 1/4, 1/2, 1/4, so the CI is [min, max]
-    assert c[f"{HM}|iql"] == {"seeds": [0, 1], "diff": 15.0, "ci": [10.0, 20.0], "verdict": "rising"}
-    assert c[f"{HM}|qdot"] == {"seeds": [0, 1], "diff": -10.0, "ci": [-15.0, -5.0], "verdict": "falling"}
-    assert c[f"{HM}|bc"]["ci"] == [-5.0, 5.0] and c[f"{HM}|bc"]["verdict"] == "flat or not separable"
-    assert c[f"{WM}|td3bc"] == {"seeds": [0], "diff": 8.0, "ci": None, "verdict": "flat or not separable"}
+    assert c[f"{HM}|iql"]["diff"] == pytest.approx(12.5) and c[f"{HM}|iql"]["up"] == 6
+    assert c[f"{HM}|iql"]["ci"][0] > 10.0 and c[f"{HM}|iql"]["sign_flip"]["p"] == 2 / 64
+    assert c[f"{HM}|iql"]["verdict"] == "rising"
+    # two seeds: resampled means (a, a), (a, b), (b, b) w.p. 1/4, 1/2, 1/4, so the CI is [min, max];
+    # it excludes 0, but the sign-flip p of two pairs is 0.5: not separable
+    q = c[f"{HM}|qdot"]
+    assert (q["diff"], q["ci"], q["up"], q["sign_flip"]["p"]) == (-10.0, [-15.0, -5.0], 0, 0.5)
+    assert q["verdict"] == "flat or not separable"
+    assert c[f"{HM}|bc"]["ci"] == [-5.0, 5.0] and c[f"{HM}|bc"]["up"] == 1
+    td = c[f"{WM}|td3bc"]
+    assert (td["seeds"], td["diff"], td["ci"], td["up"], td["verdict"]) == ([0], 8.0, None, 1, "flat or not separable")
     assert f"{WM}|pbc" not in c
     # in the table's order: datasets as DATASETS lists them, columns as the paper's
     assert list(c) == [f"{HM}|bc", f"{HM}|iql", f"{HM}|qdot", f"{WM}|td3bc"]
-    assert tr["per_column"]["iql"] == {"rising": 1, "falling": 0, "flat or not separable": 0}
-    assert tr["per_column"]["qdot"]["falling"] == 1 and tr["per_column"]["td3bc"]["flat or not separable"] == 1
+    assert tr["per_column"]["iql"] == {"rising": 1, "falling": 0, "flat or not separable": 0, "every seed up": 1}
+    assert tr["per_column"]["qdot"]["flat or not separable"] == 1 and tr["per_column"]["qdot"]["every seed up"] == 0
+    assert tr["per_column"]["td3bc"]["every seed up"] == 1
     s, _ = S.summary(tmp_path, transport=False, rliable=False, old_root=tmp_path / "nowhere")
     assert s["trends"] == tr
     md = S.render_sections(s)
-    assert f"| {HM} | IQL | 0,1 | +15.0 [+10.0, +20.0] | rising |" in md
-    assert "| Q-DOT | 0 | 1 | 0 |" in md
+    assert f"| {HM} | Q-DOT | 0,1 | -10.0 [-15.0, -5.0] | 0.5 (exact, 2 pairs) | 0 of 2 | flat or not separable |" in md
+    assert "| IQL | 1 | 0 | 0 | 1 |" in md
