@@ -65,14 +65,7 @@ def evaluate_agent(job: dict) -> np.ndarray:
     algo = agents.get(job["algo"])
     template = _template(job["algo"], job["agent_config"], job["obs_dim"], job["act_dim"], job["seed"], job["steps"])
     agent = serialization.from_bytes(template, job["agent"])
-    group = _group(algo)
-    episodes = len(job["seeds"])
-
-    def policy(obs):
-        return group.act([agent], obs.reshape(1, episodes, -1)).reshape(episodes, -1)
-
-    if algo.step_context is not None:
-        policy = group.context_policy([agent], episodes)
+    policy = _group(algo).policy([agent], len(job["seeds"]))
     return evaluation.run_episodes(policy, job["env_id"], job["seeds"], job["max_episode_steps"])
 
 

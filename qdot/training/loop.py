@@ -189,6 +189,13 @@ class SeedGroup:
             return np.asarray(self._act(agents, obs))
         return np.stack([np.asarray(a) for a in self._act(agents, list(obs))])
 
+    def policy(self, agents, episodes: int):
+        """What evaluates ``episodes`` episodes per seed in lockstep, (K * E, obs) -> (K * E, act): the
+        batched :meth:`act`, or for an algorithm with a context per episode (DT) :meth:`context_policy`."""
+        if self.algo.step_context is not None:
+            return self.context_policy(agents, episodes)
+        return lambda obs: self.act(agents, obs.reshape(self.k, episodes, -1)).reshape(self.k * episodes, -1)
+
     def context_policy(self, agents, episodes: int) -> "SeedContextPolicy":
         """The seeds' context policies (``algo.step_context``) as one batched
         :class:`~qdot.envs.rollout.StatefulPolicy` over K x ``episodes`` episodes."""

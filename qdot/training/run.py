@@ -244,7 +244,7 @@ def _train_locked(run, runs, workdirs, algo, dataset, transitions, fresh, resume
             if step % run.eval_interval == 0 or step == run.steps:
                 t0 = time.perf_counter()
                 if evaluator is None:
-                    last_score = _evaluate_and_checkpoint(group, agents_, keys, runs, workdirs, dataset, step, write)
+                    last_score = _evaluate_and_checkpoint(group, agents_, keys, runs, dataset, step, write)
                 else:
                     agents_list, keys_list = group.unpack(agents_, keys)
                     evaluator.submit(step, agents_list, keys_list, runs)
@@ -280,19 +280,13 @@ def _train_locked(run, runs, workdirs, algo, dataset, transitions, fresh, resume
     return finals
 
 
-def _evaluate_and_checkpoint(group, agents_, keys, runs, workdirs, dataset: Dataset, step: int, write):
+def _evaluate_and_checkpoint(group, agents_, keys, runs, dataset: Dataset, step: int, write):
     """All seeds' evaluation episodes in lockstep (one batched policy call per time step), then
     ``write`` (:func:`_record_and_checkpoint`). Returns the mean normalised score (for the progress bar)."""
     episodes = runs[0].eval_episodes
     seeds = [s for r in runs for s in evaluation.episode_seeds(r.seed, episodes)]
-    k = len(runs)
-
-    def policy(obs):
-        return group.act(agents_, obs.reshape(k, episodes, -1)).reshape(k * episodes, -1)
-
-    if group.algo.step_context is not None:  # a context per episode (DT), kept across the steps
-        policy = group.context_policy(agents_, episodes)
-    returns = evaluation.run_episodes(policy, dataset.env_id, seeds, dataset.max_episode_steps).reshape(k, episodes)
+    returns = evaluation.run_episodes(group.policy(agents_, episodes), dataset.env_id, seeds,
+                                      dataset.max_episode_steps).reshape(len(runs), episodes)
     states = [{"agent": agent, "key": key, "step": np.int64(step)} for agent, key in zip(*group.unpack(agents_, keys))]
     return write(step, list(returns), states)
 
