@@ -116,14 +116,33 @@ D4RL's table for Hopper, HalfCheetah and Walker2d, as in ``qdot.data.registry.D4
 ``dataset``, the file's ``ref_min_score`` / ``ref_max_score``. Default: ``d4rl`` when the file has
 the ``d4rl_ref_*`` attributes, else ``dataset``. The first JSON line (the header) records the scale,
 the references, where they came from, and the settings given to d3rlpy.
+
+Resume. After each evaluation line the run writes a checkpoint next to ``--out``
+(``<out>.ckpt``, replaced atomically): the step, d3rlpy's modules with their optimisers and learning
+rate schedules (``impl.save_model``), the gradient-step counter, and the global torch, NumPy and
+Python random states (d3rlpy samples its batches from NumPy's and its policies' noise from torch's).
+Run the same command again and it continues from the checkpoint: the lines after the checkpoint's step
+are dropped, the scalers are fitted again from the file (deterministic), and the rest of the run is
+bit-identical to an uninterrupted one (``tests/benchmarks/test_d3rlpy_scores.py``). A checkpoint whose
+header differs from the command's (algorithm, file, seed, steps, interval, episodes, scale, settings)
+is refused, exit status 2; ``--fresh`` starts over. A file that ends at ``--steps`` is complete: the
+command says so and exits 0. ``--stop-after STEP`` trains up to STEP (a multiple of the interval),
+checkpoints and exits, so that a long run (CQL, DT: hours per 100k steps on a CPU) can be split into
+pieces that each fit a session.
 """
 
 import argparse
+import contextlib
+import io
 import json
+import os
+import random
+import sys
 import time
 from pathlib import Path
 
-import d3rlpy
+with contextlib.redirect_stderr(io.StringIO()):  # d3rlpy imports the old gym, which prints a banner
+    import d3rlpy
 import gymnasium as gym
 import h5py
 import numpy as np
@@ -261,6 +280,48 @@ def evaluate(algo, name: str, env, episodes: int, target_return) -> float:
     return float(np.mean(returns))
 
 
+def checkpoint_path(out: Path) -> Path:
+    """Where the run of ``out`` keeps its checkpoint."""
+    return out.with_name(out.name + ".ckpt")
+
+
+def save_checkpoint(path: Path, algo, step: int, header: dict) -> None:
+    """The state that continues the run bit-identically after ``step``, written atomically."""
+    buf = io.BytesIO()
+    algo.impl.save_model(buf)
+    state = {"step": step, "header": header, "grad_step": algo.grad_step, "model": buf.getvalue(),
+             "torch_rng": torch.get_rng_state(), "numpy_rng": np.random.get_state(), "python_rng": random.getstate()}
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path) -> dict:
+    return torch.load(path, weights_only=False)
+
+
+def restore(algo, name: str, dataset, state: dict) -> None:
+    """Rebuild ``algo`` as d3rlpy's fit builds it (scalers, then modules), then load ``state``."""
+    from d3rlpy.algos.utility import build_scalers_with_trajectory_slicer, build_scalers_with_transition_picker
+    (build_scalers_with_trajectory_slicer if name == "dt" else build_scalers_with_transition_picker)(algo, dataset)
+    algo.build_with_dataset(dataset)
+    algo.impl.load_model(io.BytesIO(state["model"]))
+    algo.set_grad_step(state["grad_step"])
+    torch.set_rng_state(state["torch_rng"])
+    np.random.set_state(state["numpy_rng"])
+    random.setstate(state["python_rng"])
+
+
+def refuse(msg: str):
+    print(f"d3rlpy_scores.py: {msg}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+#: The header keys a checkpoint must share with the command that resumes it.
+RESUME_KEYS = ("algo", "dataset", "env_id", "seed", "steps", "eval_interval", "episodes", "ref_scale", "ref_min",
+               "ref_max", "target_return", "settings")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser()
     p.add_argument("--algo", choices=("td3bc", "iql", "cql", "dt"), required=True)
@@ -275,7 +336,18 @@ def main(argv=None):
     p.add_argument("--target-return", type=float, default=None,
                    help="dt: the evaluation's target return (default: DT's for the environment)")
     p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--stop-after", type=int, default=None,
+                   help="train up to this step (a multiple of --eval-interval), checkpoint and exit; "
+                        "the same command without it (or with a later one) continues")
+    p.add_argument("--fresh", action="store_true", help="start over, ignoring an existing checkpoint")
     a = p.parse_args(argv)
+    if a.steps <= 0 or a.eval_interval <= 0 or a.steps % a.eval_interval:
+        refuse(f"--steps {a.steps} must be a positive multiple of --eval-interval {a.eval_interval}")
+    if a.stop_after is not None and not (0 < a.stop_after <= a.steps and a.stop_after % a.eval_interval == 0):
+        refuse(f"--stop-after {a.stop_after}: expected a multiple of --eval-interval {a.eval_interval} "
+               f"in 1..{a.steps}")
+    if not a.dataset.expanduser().is_file():
+        refuse(f"--dataset {a.dataset}: no such file")
     torch.set_num_threads(1)
     d3rlpy.seed(a.seed)
     with h5py.File(a.dataset.expanduser(), "r") as f:
@@ -286,6 +358,7 @@ def main(argv=None):
     dataset = d3rlpy.dataset.MDPDataset(**arrays)
     target = None
     header = {"algo": a.algo, "dataset": str(a.dataset.name), "env_id": env_id, "seed": a.seed, "steps": a.steps,
+              "eval_interval": a.eval_interval, "episodes": a.episodes,
               "d3rlpy": d3rlpy.__version__, "torch": torch.__version__, "gymnasium": gym.__version__, **refs}
     if a.algo == "dt":
         if a.target_return is not None:
@@ -298,10 +371,34 @@ def main(argv=None):
     lo, hi = refs["ref_min"], refs["ref_max"]
     algo = make_algo(a.algo, a.steps)
     env = gym.make(env_id)
+    ckpt = checkpoint_path(a.out)
+    start, kept = 0, []
+    if ckpt.exists() and not a.fresh:
+        state = load_checkpoint(ckpt)
+        diff = [k for k in RESUME_KEYS if state["header"].get(k) != header.get(k)]
+        if diff:
+            k = diff[0]
+            refuse(f"{ckpt}: checkpoint key {k!r} is {state['header'].get(k)!r}, the command's {header.get(k)!r} "
+                   f"(pass --fresh to start over)")
+        start = state["step"]
+        lines = a.out.read_text().splitlines() if a.out.exists() else []
+        kept = [ln for ln in lines[1:] if json.loads(ln).get("step", 0) <= start]
+        if len(kept) != start // a.eval_interval:
+            refuse(f"{a.out}: expected the {start // a.eval_interval} evaluations up to the checkpoint's step {start}, "
+                   f"found {len(kept)} (pass --fresh to start over)")
+        restore(algo, a.algo, dataset, state)
+        header = state["header"]
+    stop = a.stop_after or a.steps
+    if start >= stop:
+        print(f"d3rlpy_scores.py: {a.out} is at step {start}: nothing to train up to {stop}")
+        return
     a.out.parent.mkdir(parents=True, exist_ok=True)
     kw = dict(show_progress=False, logger_adapter=d3rlpy.logging.NoopAdapterFactory())
     with a.out.open("w") as out:
         out.write(json.dumps(header) + "\n")
+        for ln in kept:
+            out.write(ln + "\n")
+        out.flush()
 
         def record(done: int):
             t0 = time.perf_counter()
@@ -309,16 +406,18 @@ def main(argv=None):
             out.write(json.dumps({"step": done, "return": ret, "normalized": 100 * (ret - lo) / (hi - lo),
                                   "eval_s": time.perf_counter() - t0}) + "\n")
             out.flush()
+            save_checkpoint(ckpt, algo, done, header)
 
+        n = stop - start
         if a.algo == "dt":  # transformers have fit (with a per-step callback), no fitter
             def callback(_algo, _epoch, total_step):
                 if total_step % a.eval_interval == 0:
-                    record(total_step)
+                    record(start + total_step)
 
-            algo.fit(dataset, n_steps=a.steps, n_steps_per_epoch=a.eval_interval, callback=callback, **kw)
+            algo.fit(dataset, n_steps=n, n_steps_per_epoch=a.eval_interval, callback=callback, **kw)
         else:
-            done = 0
-            for _ in algo.fitter(dataset, n_steps=a.steps, n_steps_per_epoch=a.eval_interval, **kw):
+            done = start
+            for _ in algo.fitter(dataset, n_steps=n, n_steps_per_epoch=a.eval_interval, **kw):
                 done += a.eval_interval
                 record(done)
 

@@ -28,9 +28,10 @@
 #   peers   d3rlpy's IQL, TD3+BC and CQL (benchmarks/peers/d3rlpy_scores.py, PEER_PY: the peer venv's
 #           Python, default .venv-d3rlpy) on the three tier-1a datasets, seed 0, 100k steps, into
 #           reference/<algo>-d3rlpy/<dataset>-s0.jsonl; a complete file is skipped, an incomplete one
-#           is run again from the start (the peer does not resume); pinned to CORES' first CPU
-#           (IQL / TD3+BC ~1 core-h each here, CQL ~9; PEER_ALGOS, default "iql td3bc cql", picks
-#           which, e.g. PEER_ALGOS="iql td3bc" where a CQL run cannot finish within a session)
+#           continues from its checkpoint (<out>.ckpt, written after every evaluation: a stopped
+#           peer loses at most one interval, bit-identically resumed; a file without one starts
+#           again); pinned to CORES' first CPU (IQL / TD3+BC ~1 core-h each here, CQL ~9, so a CQL
+#           peer spans sessions; PEER_ALGOS, default "iql td3bc cql", picks which and in what order)
 #
 # TABLE_ROOT: the folder of runs/, runs_1m/, alpha/ and reference/ (default: this one).
 # CORES: comma-separated CPU ids, one pinned single-threaded process each (default 0,1). QDOT_SRC:
@@ -76,15 +77,16 @@ print("parsed:", len(js), "runs,", done, "done, under", cfg.root, "; first: qdot
     (cd "$SRC" && PYTHONPATH="$SRC" "$PY" -m qdot.cli "${args[@]}") || FAILED=1
   fi
 }
-# peer ALGO DATASET SEED: one d3rlpy run of 100k steps, unless its file already ends at step 100000
+# peer ALGO DATASET SEED: one d3rlpy run of 100k steps (continued from its checkpoint), unless its
+# file already ends at step 100000
 peer() {
   local out="$ROOT/reference/$1-d3rlpy/$2-s$3.jsonl"
   if [ -f "$out" ] && tail -n 1 "$out" | grep -q '"step": 100000[,}]'; then echo "peer: done $out"; return; fi
   local cmd=(taskset -c "${CORES%%,*}" "$PEER_PY" benchmarks/peers/d3rlpy_scores.py --algo "$1"
              --dataset "$DATA/$2.hdf5" --steps 100000 --seed "$3" --out "$out")
   if [ -n "${DRY:-}" ]; then echo "peer: ${cmd[*]}"; return; fi
-  mkdir -p "$(dirname "$out")" && rm -f "$out"
-  "${cmd[@]}" || FAILED=1
+  mkdir -p "$(dirname "$out")"
+  "${cmd[@]}" || FAILED=1  # resumes from "$out.ckpt" when there is one
 }
 for part in $PARTS; do  # refuse an unknown part before anything runs
   case $part in tier1a|tier1b|tier2|advw|tier3|tier4|alpha|peers) ;;

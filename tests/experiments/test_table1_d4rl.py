@@ -322,7 +322,8 @@ def test_against_the_old_table_by_hand(S, tmp_path):
 def test_run_sh_parts_parse_refuse_and_peers_skip_complete_files(tmp_path):
     """run.sh: an unknown part is one line and exit 2 before anything runs; DRY=1 parses a tier's
     sweep and prints the peers' commands, skipping a peer file that ends at step 100000 and running
-    an incomplete one again; PEER_ALGOS picks the peers' algorithms."""
+    an incomplete one again, which it keeps for the peer to continue from its checkpoint; PEER_ALGOS
+    picks the peers' algorithms."""
     import subprocess
     import sys
 
@@ -352,6 +353,19 @@ def test_run_sh_parts_parse_refuse_and_peers_skip_complete_files(tmp_path):
     assert some.returncode == 0, some.stderr
     assert [ln.split("--algo ")[1].split()[0] if "--algo" in ln else "done" for ln in some.stdout.splitlines()] == (
         ["td3bc"] * 3 + ["iql", "done", "iql"])
+    # a real (not DRY) call keeps the incomplete file for the peer to continue from its checkpoint: a fake
+    # peer Python records its arguments and the file's first line as it finds it
+    fake = tmp_path / "peer.sh"
+    fake.write_text('#!/bin/sh\nfor a; do last=$a; done\necho "$@" >> "$LOG"; (head -n 1 "$last" 2>/dev/null || echo none) >> "$LOG"\n')
+    fake.chmod(0o755)
+    log = tmp_path / "peer.log"
+    ran = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "peers", "PEER_ALGOS": "iql", "PEER_PY": str(fake),
+                                                         "CORES": "0", "LOG": str(log)},
+                         capture_output=True, text=True)
+    assert ran.returncode == 0, ran.stderr
+    calls = log.read_text().splitlines()
+    assert len(calls) == 4  # walker2d-medium-expert (no file) and hopper-medium (incomplete), each + its head
+    assert calls[1] == "none" and calls[2].endswith(f"--out {ref}/iql-d3rlpy/{HM}-s0.jsonl") and calls[3] == '{"algo": "iql"}'
     tier = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "tier4", "DRY": "1"}, capture_output=True, text=True)
     assert tier.returncode == 0, tier.stderr
     assert tier.stdout.startswith(f"parsed: 6 runs, 0 done, under {tmp_path}/t/runs_1m")

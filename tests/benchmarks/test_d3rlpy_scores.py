@@ -1,0 +1,123 @@
+"""benchmarks/peers/d3rlpy_scores.py resumes: a run stopped at a checkpoint and continued gives the same
+evaluation lines and the same parameters, bit for bit, as one uninterrupted run; a checkpoint of another
+command is refused with one line and exit status 2; a complete file trains nothing.
+
+The peer runs in its own virtual environment (``.venv-d3rlpy``: d3rlpy and torch, which qdot's core
+does not need), so these tests run only where it exists and are skipped elsewhere (CI included)."""
+
+import io
+import json
+import subprocess
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+PEER_PY = ROOT / ".venv-d3rlpy" / "bin" / "python"
+SCRIPT = ROOT / "benchmarks" / "peers" / "d3rlpy_scores.py"
+
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(not PEER_PY.exists(), reason="no peer environment .venv-d3rlpy")]
+
+
+@pytest.fixture(scope="module")
+def hdf5(tmp_path_factory):
+    """A small D4RL-layout Hopper file: 4 episodes of 60 random steps, the last two cut by time-outs."""
+    rng = np.random.default_rng(0)
+    n = 240
+    path = tmp_path_factory.mktemp("peer") / "hopper-tiny.hdf5"
+    with h5py.File(path, "w") as f:
+        f["observations"] = rng.normal(size=(n, 11)).astype(np.float32)
+        f["actions"] = rng.uniform(-1, 1, size=(n, 3)).astype(np.float32)
+        f["rewards"] = rng.uniform(0, 3, size=n).astype(np.float32)
+        term, tout = np.zeros(n, bool), np.zeros(n, bool)
+        term[[59, 119]] = True
+        tout[[179, 239]] = True
+        f["terminals"], f["timeouts"] = term, tout
+        f.attrs["env_id"] = "Hopper-v5"
+        f.attrs["ref_min_score"], f.attrs["ref_max_score"] = -20.0, 3000.0
+    return path
+
+
+def run(*args):
+    return subprocess.run([str(PEER_PY), str(SCRIPT), *map(str, args)], capture_output=True, text=True, cwd=ROOT)
+
+
+def evals(path):
+    """Each evaluation line without its timing."""
+    return [{k: v for k, v in json.loads(ln).items() if k != "eval_s"} for ln in path.read_text().splitlines()[1:]]
+
+
+def params(ckpt):
+    """The checkpoint's modules (optimisers included) as flat name -> array."""
+    code = ("import io, sys, torch, numpy as np\n"
+            "s = torch.load(sys.argv[1], weights_only=False)\n"
+            "m = torch.load(io.BytesIO(s['model']), weights_only=False)\n"
+            "out = {}\n"
+            "def walk(p, v):\n"
+            "    if isinstance(v, torch.Tensor): out[p] = v.detach().cpu().numpy()\n"
+            "    elif isinstance(v, dict): [walk(f'{p}/{k}', w) for k, w in v.items()]\n"
+            "    elif isinstance(v, (list, tuple)): [walk(f'{p}/{i}', w) for i, w in enumerate(v)]\n"
+            "buf = io.BytesIO(); walk('', m); np.savez(buf, **out); sys.stdout.buffer.write(buf.getvalue())\n"
+            "print(s['step'], s['grad_step'], file=sys.stderr)")
+    p = subprocess.run([str(PEER_PY), "-c", code, str(ckpt)], capture_output=True)
+    assert p.returncode == 0, p.stderr.decode()
+    return dict(np.load(io.BytesIO(p.stdout))), p.stderr.decode().split()[-2:]
+
+
+# td3bc steps its actor every second update (the gradient-step counter), iql decays its actor's rate
+# (a scheduler's state), cql samples from torch's generator, dt samples windows and warms up its rate
+@pytest.mark.parametrize("algo", ["td3bc", "iql", "cql", "dt"])
+def test_resume_is_bit_identical(algo, hdf5, tmp_path):
+    common = ["--algo", algo, "--dataset", hdf5, "--steps", 30, "--eval-interval", 10, "--episodes", 1, "--seed", 3]
+    whole, split = tmp_path / "whole.jsonl", tmp_path / "split.jsonl"
+    r = run(*common, "--out", whole)
+    assert r.returncode == 0, r.stderr
+    r = run(*common, "--out", split, "--stop-after", 10)
+    assert r.returncode == 0, r.stderr
+    assert [e["step"] for e in evals(split)] == [10]
+    r = run(*common, "--out", split)  # continues from step 10
+    assert r.returncode == 0, r.stderr
+    assert evals(split) == evals(whole) and [e["step"] for e in evals(whole)] == [10, 20, 30]
+    pw, (step_w, grad_w) = params(Path(str(whole) + ".ckpt"))
+    ps, (step_s, grad_s) = params(Path(str(split) + ".ckpt"))
+    assert (step_w, grad_w) == (step_s, grad_s) == ("30", "30")
+    assert pw.keys() == ps.keys() and len(pw) > 4
+    for k in pw:
+        np.testing.assert_array_equal(pw[k], ps[k], err_msg=k)
+    # the header of the continued file is the first run's
+    assert split.read_text().splitlines()[0] == whole.read_text().splitlines()[0]
+
+
+def test_refusals_and_complete_file(hdf5, tmp_path):
+    out = tmp_path / "o.jsonl"
+    common = ["--algo", "td3bc", "--dataset", hdf5, "--eval-interval", 10, "--episodes", 1, "--out", out]
+    assert run(*common, "--steps", 20, "--stop-after", 10).returncode == 0
+    # another seed against this checkpoint: one line, exit 2, the file untouched
+    before = out.read_text()
+    r = run(*common, "--steps", 20, "--seed", 1)
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0
+    assert r.stderr.strip() == (f"d3rlpy_scores.py: {out}.ckpt: checkpoint key 'seed' is 0, the command's 1 "
+                                f"(pass --fresh to start over)")
+    assert out.read_text() == before
+    # --fresh starts over: one evaluation, of the new seed
+    assert run(*common, "--steps", 20, "--seed", 1, "--stop-after", 10, "--fresh").returncode == 0
+    assert json.loads(out.read_text().splitlines()[0])["seed"] == 1 and len(evals(out)) == 1
+    # a lost evaluation line (the file cut before the checkpoint's step) is refused
+    out.write_text(out.read_text().splitlines()[0] + "\n")
+    r = run(*common, "--steps", 20, "--seed", 1)
+    assert r.returncode == 2 and "expected the 1 evaluations up to the checkpoint's step 10, found 0" in r.stderr
+    # bad arguments
+    r = run(*common, "--steps", 25)
+    assert r.returncode == 2 and "--steps 25 must be a positive multiple of --eval-interval 10" in r.stderr
+    r = run(*common, "--steps", 20, "--stop-after", 15)
+    assert r.returncode == 2 and "--stop-after 15: expected a multiple of --eval-interval 10 in 1..20" in r.stderr
+    r = run("--algo", "iql", "--dataset", tmp_path / "missing.hdf5", "--out", out)
+    assert r.returncode == 2 and f"--dataset {tmp_path / 'missing.hdf5'}: no such file" in r.stderr
+    # a complete file trains nothing
+    done = tmp_path / "done.jsonl"
+    assert run(*common[:-1], done, "--steps", 10).returncode == 0
+    r = run(*common[:-1], done, "--steps", 10)
+    assert r.returncode == 0 and "is at step 10: nothing to train up to 10" in r.stdout
