@@ -5,6 +5,7 @@ was expected.
 * :class:`QdotError`       the base class (``except QdotError`` catches every refusal);
 * :class:`ConfigError`     a bad option or argument (``--steps 0``, ``--seeds 0,0``, ...);
 * :class:`DataError`       bad dataset or run-directory input;
+* :class:`EnvCreationError` (a DataError) an environment id Gymnasium cannot make;
 * :class:`DivergenceError` training produced non-finite losses or parameters.
 
 This module imports nothing from qdot, so every layer can use it.
@@ -21,6 +22,11 @@ class QdotError(Exception):
 
 class DataError(QdotError):
     """Bad dataset input. The message names the file, the key and what was expected."""
+
+
+class EnvCreationError(DataError):
+    """An environment id that cannot be made. Raised by ``qdot.envs.make_env``; the dataset loader
+    adds where the id came from (the option, or the file's attribute or metadata key)."""
 
 
 class ConfigError(QdotError):

@@ -9,7 +9,7 @@ from typing import Optional
 import numpy as np
 
 from qdot.data import d4rl, minari, registry
-from qdot.errors import DataError
+from qdot.errors import DataError, EnvCreationError
 from qdot.data.transitions import (
     ACTION_CLIP_EPS,
     Preprocessing,
@@ -182,6 +182,7 @@ def load_dataset(id_or_path: str, prep: Preprocessing = Preprocessing(), data_di
         raw = d4rl.read_raw(spec.path)
         attrs = d4rl.read_attrs(spec.path)
         env = env_id or env or _env_attr(attrs.get("env_id"), source, "root attribute 'env_id'")
+        env_from = "--env-id" if env_id else f"{source}: root attribute 'env_id'"
         if "ref_min_score" in attrs and "ref_max_score" in attrs:
             ref_min, ref_max = attrs["ref_min_score"], attrs["ref_max_score"]
         if env is not None:  # D4RL's limit for the evaluation environment, else the environment's own
@@ -201,6 +202,7 @@ def load_dataset(id_or_path: str, prep: Preprocessing = Preprocessing(), data_di
         ref_source = f"{minari.data_path(spec.path) / 'metadata.json'}"
         env = env_id or env or _env_attr(meta.get("env_id"), str(minari.data_path(spec.path) / "metadata.json"),
                                          "key 'env_spec.id'")
+        env_from = "--env-id" if env_id else f"{minari.data_path(spec.path) / 'metadata.json'}: key 'env_spec.id'"
         ref_min = meta.get("ref_min_score", ref_min)
         ref_max = meta.get("ref_max_score", ref_max)
         try:
@@ -211,11 +213,16 @@ def load_dataset(id_or_path: str, prep: Preprocessing = Preprocessing(), data_di
     if id_or_path not in registry.known_ids():  # a path or a Minari id: the domain follows its env
         domain = registry.domain_of_env(env)
     score = registry.scoring(domain, env, (ref_min, ref_max), ref_scale, ref_source)
-    if check_env and env is not None:
-        check_env_match(t, env, source)
-    check_transitions(t, source)
-    check_action_box(t, action_bounds(env) if (check_env and env is not None) else (-1.0, 1.0),
-                     source, env if check_env else None)
+    if spec.env_id is not None and not env_id:
+        env_from = f"dataset {spec.id}"
+    try:
+        if check_env and env is not None:
+            check_env_match(t, env, source)
+        check_transitions(t, source)
+        bounds = action_bounds(env) if (check_env and env is not None) else (-1.0, 1.0)
+    except EnvCreationError as err:  # name where the id came from: the option, or the file's key
+        raise EnvCreationError(f"{env_from}: {err}") from None
+    check_action_box(t, bounds, source, env if check_env else None)
     raw_rewards = t.rewards.copy()
     t = clip_actions(t, prep.clip_actions)
     t = transform_rewards(t, resolve_reward_transform(prep.reward_transform, domain), source)

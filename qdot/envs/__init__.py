@@ -56,7 +56,7 @@ from typing import Optional, Sequence
 import gymnasium as gym
 import numpy as np
 
-from qdot.errors import DataError
+from qdot.errors import DataError, EnvCreationError
 
 ROBOTICS_HINT = "pip install 'qdot[robotics]'"
 #: D4RL's maze cells are 4 units wide (``maze_size_scaling``).
@@ -340,7 +340,7 @@ def make_env(env_id: str, **kwargs) -> gym.Env:
         raise
     except Exception as err:  # gymnasium raises several types for unknown or uninstalled envs
         hint = f"; AntMaze and Kitchen need {ROBOTICS_HINT}" if _needs_robotics(name) else ""
-        raise DataError(f"environment '{env_id}' cannot be created: {err}{hint}") from None
+        raise EnvCreationError(f"environment '{env_id}' cannot be created: {err}{hint}") from None
     if isinstance(env.observation_space, (gym.spaces.Dict, gym.spaces.Tuple)):
         env = gym.wrappers.FlattenObservation(env)
     return env

@@ -15,7 +15,7 @@ import numpy as np
 from qdot import agents
 from qdot.data import registry
 from qdot.data.loader import action_bounds
-from qdot.errors import DataError
+from qdot.errors import DataError, EnvCreationError
 from qdot.training import checkpoint, evaluation, loop, validate
 from qdot.training.rundir import RunDir
 
@@ -125,7 +125,10 @@ def evaluate_run(workdir, episodes: Optional[int] = None) -> dict:
     if not isinstance(data.get("env_id"), str):
         raise DataError(f"{RunDir(r.workdir).config_path}: key 'data.env_id' is {data.get('env_id')!r} "
                         f"(expected the Gymnasium environment the run is evaluated on)")
-    action_bounds(data["env_id"])  # a clear error if the environment cannot be created
+    try:
+        action_bounds(data["env_id"])  # a clear error if the environment cannot be created
+    except EnvCreationError as err:
+        raise EnvCreationError(f"{RunDir(r.workdir).config_path}: key 'data.env_id': {err}") from None
     steps = recorded_episode_limit(r.config, str(RunDir(r.workdir).config_path))
     score = recorded_scoring(r.config)
     returns = evaluation.evaluate(r.policy(episodes), data["env_id"], episodes, r.config["run"]["seed"], steps)

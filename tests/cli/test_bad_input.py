@@ -187,7 +187,16 @@ def _corpus(tmp: Path) -> dict:
     arg_case("options", "steps_per_call_0", ["--steps-per-call", "0"], ["--steps-per-call 0"])
     arg_case("options", "eval_workers_negative", ["--eval-workers=-1"], ["--eval-workers -1", "[0, 1024]"])
     arg_case("options", "hidden_dims_0", ["--hidden-dims", "0"], ["--hidden-dims 0"])
-    arg_case("options", "unknown_env", ["--env-id", "NoSuchEnv-v0"], ["NoSuchEnv-v0", "cannot be created"])
+    arg_case("options", "unknown_env", ["--env-id", "NoSuchEnv-v0"],
+             ["--env-id: environment 'NoSuchEnv-v0' cannot be created"])
+    p = _file(tmp, "env-attr-unknown")
+    with h5py.File(p, "r+") as f:
+        f.attrs["env_id"] = "NoSuchEnv-v9"
+    w = tmp / "w-env-attr"
+    argv = _train(p, w)
+    del argv[argv.index("--env-id"):argv.index("--env-id") + 2]  # the id comes from the file
+    cases["env_id_attribute_unknown"] = (
+        "values", argv, [f"{p}: root attribute 'env_id': environment 'NoSuchEnv-v9' cannot be created"], [w])
     arg_case("options", "unknown_algo", ["--algo", "nope"], ["--algo nope", "unknown algorithm"])
     arg_case("options", "log_unknown_backend", ["--log", "jsonl,bogus"], ["--log jsonl,bogus", "unknown backend bogus"])
     # -- run directories --
@@ -213,6 +222,12 @@ def _corpus(tmp: Path) -> dict:
     bad_value = _copy_run(run, tmp / "bad-value", config_json=json.dumps(cfg).encode())
     cases["eval_config_bad_value"] = ("rundir", ["eval", str(bad_value)],
                                       [str(bad_value / "config.json"), "--steps abc"], [])
+    cfg = json.loads((run / "config.json").read_text())
+    cfg["data"]["env_id"] = "NoSuchEnv-v9"
+    bad_env = _copy_run(run, tmp / "bad-env", config_json=json.dumps(cfg).encode())
+    cases["eval_config_unknown_env"] = ("rundir", ["eval", str(bad_env)],
+                                        [f"{bad_env / 'config.json'}: key 'data.env_id': environment 'NoSuchEnv-v9'"
+                                         " cannot be created"], [])
     bad_final = _copy_run(run, tmp / "bad-final", final_json=b'{"normalized_score": ')
     cases["table_final_not_json"] = ("rundir", ["table", str(bad_final), "--out", str(tmp / "tab2" / "t")],
                                      [str(bad_final / "final.json"), "not valid JSON"], [tmp / "tab2"])
