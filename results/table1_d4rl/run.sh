@@ -32,6 +32,11 @@
 #           peer loses at most one interval, bit-identically resumed; a file without one starts
 #           again); pinned to CORES' first CPU (IQL / TD3+BC ~1 core-h each here, CQL ~9, so a CQL
 #           peer spans sessions; PEER_ALGOS, default "iql td3bc cql", picks which and in what order)
+#   cqldt   the CQL/DT issue's check against the peer: qdot's CQL and DT (the same run directories as
+#           tier3's) and d3rlpy's (the peers' files) on hopper-medium and walker2d-medium-replay,
+#           seeds 0-2; seed by seed, each of qdot's runs followed by its peer, so that the pairs land
+#           one at a time (24 runs, ~220 core-h here: CQL ~7 h qdot / ~9 h d3rlpy, DT ~10 / ~11 h per
+#           run; every piece resumes, so it can go on across sessions; a GPU's work)
 #
 # TABLE_ROOT: the folder of runs/, runs_1m/, alpha/ and reference/ (default: this one).
 # CORES: comma-separated CPU ids, one pinned single-threaded process each (default 0,1). QDOT_SRC:
@@ -89,8 +94,8 @@ peer() {
   "${cmd[@]}" || FAILED=1  # resumes from "$out.ckpt" when there is one
 }
 for part in $PARTS; do  # refuse an unknown part before anything runs
-  case $part in tier1a|tier1b|tier2|advw|tier3|tier4|alpha|peers) ;;
-    *) echo "run.sh: PARTS: unknown part '$part' (expected tier1a, tier1b, tier2, advw, tier3, tier4, alpha or peers)" >&2; exit 2 ;;
+  case $part in tier1a|tier1b|tier2|advw|tier3|tier4|alpha|peers|cqldt) ;;
+    *) echo "run.sh: PARTS: unknown part '$part' (expected tier1a, tier1b, tier2, advw, tier3, tier4, alpha, peers or cqldt)" >&2; exit 2 ;;
   esac
 done
 FAILED=0
@@ -113,6 +118,15 @@ for part in $PARTS; do
     alpha) sweep 0,1,2 100000 --algos qdot --datasets hopper-medium-d4rl-v5 --grid alpha=1,5,20,100 \
       --root "$ROOT/alpha" -- "${TRAIN[@]}" --eval-interval 5000 ;;
     peers) for algo in $PEER_ALGOS; do for ds in ${FIRST//,/ }; do peer "$algo" "$ds" 0; done; done ;;
+    cqldt) for s in $(echo "${SEEDS:-0,1,2}" | tr , ' '); do
+        for ds in hopper-medium-d4rl-v5 walker2d-medium-replay-d4rl-v5; do
+          SEEDS=$s sweep "$s" 100000 --algos cql --datasets "$ds" --root "$ROOT/runs" \
+            -- "${TRAIN[@]}" --eval-interval 5000 --warmup-steps 0
+          peer cql "$ds" "$s"
+          SEEDS=$s sweep "$s" 100000 --algos dt --datasets "$ds" --root "$ROOT/runs" \
+            -- "${TRAIN[@]}" --eval-interval 5000
+          peer dt "$ds" "$s"
+        done; done ;;
   esac
 done
 exit $FAILED

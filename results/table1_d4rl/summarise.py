@@ -336,6 +336,63 @@ def reference_comparison(ref_root: Path, t: dict) -> dict:
     return out
 
 
+def permutation_p(x, y) -> dict:
+    """Two-sided two-sample permutation test of "equal means": every split of the pooled values into
+    groups of len(x) and len(y); p = the share of splits whose |mean difference| reaches the observed
+    one (with 3 and 3 seeds there are 20 splits, so p is 0.1 at the least)."""
+    import itertools
+
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    pool, n = np.concatenate([x, y]), len(x)
+    obs = abs(x.mean() - y.mean())
+    tol = 1e-9 * max(np.abs(pool).sum(), 1e-12)
+    hits = total = 0
+    for idx in itertools.combinations(range(len(pool)), n):
+        mask = np.zeros(len(pool), bool)
+        mask[list(idx)] = True
+        hits += abs(pool[mask].mean() - pool[~mask].mean()) >= obs - tol
+        total += 1
+    return {"p": hits / total, "method": "exact", "splits": total}
+
+
+def unpaired_ci(x, y, reps: int = BOOT_REPS, seed: int = BOOT_SEED) -> list[float] | None:
+    """Percentile 95% CI of mean(x) - mean(y), resampling each group's seeds with replacement on its
+    own (the two implementations' seeds are not pairs). None while a group has a single seed."""
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    if min(len(x), len(y)) < 2:
+        return None
+    rng = np.random.default_rng(seed)
+    d = (x[rng.integers(0, len(x), size=(reps, len(x)))].mean(axis=1)
+         - y[rng.integers(0, len(y), size=(reps, len(y)))].mean(axis=1))
+    lo, hi = np.percentile(d, [2.5, 97.5])
+    return [float(lo), float(hi)]
+
+
+def peer_over_seeds(reference: dict, t: dict) -> dict:
+    """Per algorithm, peer and dataset with at least 2 peer seeds: qdot's mean over its seeds minus
+    the peer's over its, per metric, with :func:`unpaired_ci` and :func:`permutation_p`; "not
+    separable" unless the CI excludes 0 and p < TEST_LEVEL (the CQL/DT issue's "agree within the
+    seeds' spread")."""
+    groups = defaultdict(dict)
+    for v in reference.values():
+        groups[(v["algo"], v["peer"], v["dataset"])][v["seed"]] = v["peer_score"]
+    out = {}
+    for (algo, peer, ds), by_seed in sorted(groups.items()):
+        cell = t["cells"].get((ds, algo))
+        if len(by_seed) < 2 or cell is None or len(cell["last3"]) < 2:
+            continue
+        row = {"algo": algo, "peer": peer, "dataset": ds, "peer_seeds": sorted(by_seed),
+               "qdot_seeds": list(t["seeds"][(ds, algo)])}
+        for m, _ in METRICS:
+            ours, theirs = list(cell[m]), [by_seed[k][m] for k in sorted(by_seed)]
+            ci, test = unpaired_ci(ours, theirs), permutation_p(ours, theirs)
+            row[m] = {"qdot": float(np.mean(ours)), "peer": float(np.mean(theirs)),
+                      "diff": float(np.mean(ours) - np.mean(theirs)), "ci": ci, "p": test["p"],
+                      "splits": test["splits"], "verdict": verdict(ci, "qdot", peer, p=test["p"])}
+        out[f"{algo}|{peer}|{ds}"] = row
+    return out
+
+
 def seed_noise(ours, peer: float) -> dict | None:
     """Whether a peer's score lies within qdot's seed noise: qdot's mean over seeds ± 2 sample
     standard deviations (None with fewer than 2 seeds: no spread to judge by)."""
@@ -448,6 +505,7 @@ def summary(root: Path = HERE, transport: bool = True, rliable: bool = True,
     t, t1m = base().collect(runs), base(STEPS_1M).collect(r1m)
     commits = {"runs": t["commits"], "runs_1m": t1m["commits"],
                "alpha": sorted({r.final.get("commit", "?") for r in base().finished(alpha)})}
+    ref = reference_comparison(root / "reference", t)
     return {"steps": STEPS, "datasets": DATASETS, "scoring": scoring, "commits": commits,
             "cells": {f"{d}|{a}": {m: base().spread(v) for m, v in c.items()} for (d, a), c in t["cells"].items()},
             "ranking": ranking(t), "paper_locomotion_total": {a: round(sum(v), 1) for a, v in PAPER.items()},
@@ -456,7 +514,7 @@ def summary(root: Path = HERE, transport: bool = True, rliable: bool = True,
             "tier4": tier4(t, t1m), "alpha": alpha_summary(alpha),
             "transport": [base().transport_stats(d) for d in transport_runs(runs)] if transport else [],
             "trends": trends(runs), "core_hours": core_hours(runs, r1m, alpha),
-            "reference": reference_comparison(root / "reference", t),
+            "reference": ref, "reference_over_seeds": peer_over_seeds(ref, t),
             "old_table": old_comparison(t, old_root)}, t
 
 
@@ -661,6 +719,20 @@ def render_sections(s: dict) -> str:
                     "are its last three evaluations. Seed noise: qdot's mean over seeds ± 2 sample standard "
                     "deviations of the last three; a peer outside it disagrees beyond seed noise (a single peer "
                     "seed, so a lead, not a test).", ""]
+    if s.get("reference_over_seeds"):
+        out += ["#### over seeds: qdot's mean minus the peer's", "",
+                "| algorithm | dataset | seeds (qdot, peer) | qdot − peer, last three [95% CI], p | "
+                "qdot − peer, final [95% CI], p |", "|---|---|---|---|---|"]
+        for v in s["reference_over_seeds"].values():
+            cells = [f"{v[m]['qdot']:.1f} − {v[m]['peer']:.1f} = {v[m]['diff']:+.1f} "
+                     f"[{v[m]['ci'][0]:+.1f}, {v[m]['ci'][1]:+.1f}], p {v[m]['p']:.2f}: {v[m]['verdict']}"
+                     for m in ("last3", "final")]
+            out.append(f"| {ALGO_NAMES.get(v['algo'], v['algo'])} ({v['peer']}) | {v['dataset']} | "
+                       f"{len(v['qdot_seeds'])}, {len(v['peer_seeds'])} | {cells[0]} | {cells[1]} |")
+        out += ["", "Unpaired (the two implementations' seeds are not pairs): a bootstrap CI resampling each "
+                    "group's seeds on its own, and a two-sided permutation test over every split of the pooled "
+                    "seeds (3 and 3 seeds give 20 splits: p is 0.1 at the least, so such a row can only be "
+                    f"\"not separable\"). An order needs a CI without 0 and p < {TEST_LEVEL:g}.", ""]
     return "\n".join(out) + "\n"
 
 

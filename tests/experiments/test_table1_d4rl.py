@@ -333,7 +333,8 @@ def test_run_sh_parts_parse_refuse_and_peers_skip_complete_files(tmp_path):
     bad = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "tier1a bogus"}, capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stdout == ""
     assert bad.stderr.strip().splitlines() == [
-        "run.sh: PARTS: unknown part 'bogus' (expected tier1a, tier1b, tier2, advw, tier3, tier4, alpha or peers)"]
+        "run.sh: PARTS: unknown part 'bogus' (expected tier1a, tier1b, tier2, advw, tier3, tier4, alpha, peers or "
+        "cqldt)"]
     ref = tmp_path / "t" / "reference"
     (ref / "iql-d3rlpy").mkdir(parents=True)
     (ref / "iql-d3rlpy" / f"{WM}-s0.jsonl").write_text('{"algo": "iql"}\n{"step": 100000, "return": 1.0}\n')
@@ -366,6 +367,27 @@ def test_run_sh_parts_parse_refuse_and_peers_skip_complete_files(tmp_path):
     calls = log.read_text().splitlines()
     assert len(calls) == 4  # walker2d-medium-expert (no file) and hopper-medium (incomplete), each + its head
     assert calls[1] == "none" and calls[2].endswith(f"--out {ref}/iql-d3rlpy/{HM}-s0.jsonl") and calls[3] == '{"algo": "iql"}'
+    # cqldt: seed by seed, per dataset qdot's CQL, its peer, qdot's DT, its peer (a fake PY prints each
+    # sweep's arguments: the parse itself is tier4's below)
+    fake_py = tmp_path / "py.sh"
+    fake_py.write_text('#!/bin/sh\nshift 2\necho "sweep $*"\n')  # drops "-c CODE"
+    fake_py.chmod(0o755)
+    cd = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "cqldt", "DRY": "1", "SEEDS": "0,2", "PY": str(fake_py)},
+                        capture_output=True, text=True)
+    assert cd.returncode == 0, cd.stderr
+    got = []
+    for ln in cd.stdout.splitlines():
+        w = ln.split()
+        if w[0] == "sweep":
+            assert w[w.index("--root") + 1] == f"{tmp_path}/t/runs" and w[w.index("--steps") + 1] == "100000"
+            got.append(f"qdot {w[w.index('--algos') + 1]}/{w[w.index('--datasets') + 1]} s{w[w.index('--seeds') + 1]}")
+            assert ("--warmup-steps" in w) == (got[-1].split("/")[0] == "qdot cql")
+        else:
+            assert w[w.index("--steps") + 1] == "100000"
+            got.append(f"peer {w[w.index('--algo') + 1]}/{Path(w[w.index('--dataset') + 1]).stem} "
+                       f"s{w[w.index('--seed') + 1]}")
+    assert got == [f"{who} {algo}/{ds} s{seed}" for seed in (0, 2) for ds in (HM, "walker2d-medium-replay-d4rl-v5")
+                   for algo in ("cql", "dt") for who in ("qdot", "peer")]
     tier = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "tier4", "DRY": "1"}, capture_output=True, text=True)
     assert tier.returncode == 0, tier.stderr
     assert tier.stdout.startswith(f"parsed: 6 runs, 0 done, under {tmp_path}/t/runs_1m")
@@ -414,3 +436,41 @@ def test_trends_late_minus_middle_by_hand(S, tmp_path):
     md = S.render_sections(s)
     assert f"| {HM} | Q-DOT | 0,1 | -10.0 [-15.0, -5.0] | 0.5 (exact, 2 pairs) | 0 of 2 | flat or not separable |" in md
     assert "| IQL | 1 | 0 | 0 | 1 |" in md
+
+
+@pytest.mark.fast
+def test_peer_over_seeds_unpaired_ci_and_permutation_test(S):
+    """The peers' rows over seeds: qdot's mean minus the peer's, a bootstrap CI resampling each group on
+    its own, and the exact two-sample permutation test, against hand-computed values."""
+    # {1,2,3} against {4,5,6}: of the 20 splits only the observed one and its mirror reach |diff| 3
+    assert S.permutation_p([1, 2, 3], [4, 5, 6]) == {"p": 0.1, "method": "exact", "splits": 20}
+    # {0,0,10} against {0,0,0}: every split puts the 10 on one side, |diff| = 10/3 each time
+    assert S.permutation_p([0, 0, 10], [0, 0, 0])["p"] == 1.0
+    assert S.permutation_p([1, 2], [1, 2])["p"] == 1.0 and S.permutation_p([0, 1], [5, 6])["splits"] == 6
+    assert S.unpaired_ci([5, 5], [1, 1]) == [4.0, 4.0] and S.unpaired_ci([5], [1, 2]) is None
+    lo, hi = S.unpaired_ci([1, 2, 3], [4, 5, 6])
+    assert -5.0 <= lo < -3.0 < hi <= -1.0
+    # qdot's IQL over seeds 0-2 against a peer's three seeds, and a peer with one seed (no row)
+    t = {"cells": {(HM, "iql"): {"final": [30.0, 33.0, 36.0], "last3": [31.0, 32.0, 33.0]},
+                   ("walker2d-medium-d4rl-v5", "iql"): {"final": [1.0, 2.0], "last3": [1.0, 2.0]}},
+         "seeds": {(HM, "iql"): [0, 1, 2], ("walker2d-medium-d4rl-v5", "iql"): [0, 1]}}
+    ref = {f"iql|d3rlpy|{HM}|s{k}": {"algo": "iql", "peer": "d3rlpy", "dataset": HM, "seed": k,
+                                     "peer_score": {"final": f, "last3": la}}
+           for k, f, la in ((0, 10.0, 11.0), (1, 20.0, 12.0), (2, 30.0, 13.0))}
+    ref["iql|d3rlpy|walker2d-medium-d4rl-v5|s0"] = {"algo": "iql", "peer": "d3rlpy", "dataset": "walker2d-medium-d4rl-v5",
+                                                    "seed": 0, "peer_score": {"final": 5.0, "last3": 5.0}}
+    out = S.peer_over_seeds(ref, t)
+    assert list(out) == [f"iql|d3rlpy|{HM}"]
+    row = out[f"iql|d3rlpy|{HM}"]
+    assert row["peer_seeds"] == [0, 1, 2] and row["qdot_seeds"] == [0, 1, 2]
+    assert row["final"]["diff"] == pytest.approx(33.0 - 20.0) and row["last3"]["diff"] == pytest.approx(20.0)
+    # last three: every qdot seed above every peer seed, yet 3 + 3 seeds give p = 0.1: not separable
+    assert row["last3"]["ci"][0] > 0 and row["last3"]["p"] == 0.1 and row["last3"]["verdict"] == "not separable"
+    md = S.render_sections({**_empty_sections(S), "reference": {}, "reference_over_seeds": out})
+    assert f"| IQL (d3rlpy) | {HM} | 3, 3 | 32.0 − 12.0 = +20.0 [" in md and "p 0.10: not separable" in md
+
+
+def _empty_sections(S):
+    """The smallest summary render_sections accepts: every section empty."""
+    s, _ = S.summary(Path("/nonexistent-table"), transport=False, rliable=False, old_root=Path("/nonexistent-old"))
+    return s
