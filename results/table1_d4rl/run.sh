@@ -103,12 +103,14 @@ for part in $PARTS; do
   case $part in
     tier1a) sweep 0,1,2 100000 --algos bc,pbc,td3bc,iql,qdot --datasets "$FIRST" --root "$ROOT/runs" \
       -- "${TRAIN[@]}" --eval-interval 5000 ;;
-    tier1b) sweep 0,1,2 100000 --algos bc,pbc,td3bc,iql,qdot --datasets "$REST" --root "$ROOT/runs" \
-      -- "${TRAIN[@]}" --eval-interval 5000 ;;
-    tier2) sweep 3,4 100000 --algos iql,qdot --datasets "$DATASETS" --root "$ROOT/runs" \
-      -- "${TRAIN[@]}" --eval-interval 5000 ;;
-    advw) sweep 0,1,2 100000 --algos advw --datasets "$DATASETS" --root "$ROOT/runs" \
-      -- "${TRAIN[@]}" --eval-interval 5000 ;;
+    # tier1b, tier2 and advw go dataset by dataset (a sweep per dataset), so that each dataset's row
+    # is complete before the next one starts
+    tier1b) for ds in ${REST//,/ }; do sweep 0,1,2 100000 --algos bc,pbc,td3bc,iql,qdot --datasets "$ds" \
+      --root "$ROOT/runs" -- "${TRAIN[@]}" --eval-interval 5000; done ;;
+    tier2) for ds in ${DATASETS//,/ }; do sweep 3,4 100000 --algos iql,qdot --datasets "$ds" --root "$ROOT/runs" \
+      -- "${TRAIN[@]}" --eval-interval 5000; done ;;
+    advw) for ds in ${DATASETS//,/ }; do sweep 0,1,2 100000 --algos advw --datasets "$ds" --root "$ROOT/runs" \
+      -- "${TRAIN[@]}" --eval-interval 5000; done ;;
     tier3) sweep 0,1,2 100000 --algos cql --datasets "$DATASETS" --root "$ROOT/runs" \
         -- "${TRAIN[@]}" --eval-interval 5000 --warmup-steps 0
       sweep 0,1,2 100000 --algos dt --datasets "$DATASETS" --root "$ROOT/runs" \

@@ -388,6 +388,18 @@ def test_run_sh_parts_parse_refuse_and_peers_skip_complete_files(tmp_path):
                        f"s{w[w.index('--seed') + 1]}")
     assert got == [f"{who} {algo}/{ds} s{seed}" for seed in (0, 2) for ds in (HM, "walker2d-medium-replay-d4rl-v5")
                    for algo in ("cql", "dt") for who in ("qdot", "peer")]
+    # tier1b, tier2 and advw: one sweep per dataset, in the order of their lists
+    order = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "tier1b tier2 advw", "DRY": "1", "PY": str(fake_py)},
+                           capture_output=True, text=True)
+    assert order.returncode == 0, order.stderr
+    calls = [ln.split() for ln in order.stdout.splitlines()]
+    arg = lambda w, k: w[w.index(k) + 1]  # noqa: E731
+    rest = ["halfcheetah-medium", "halfcheetah-medium-replay", "halfcheetah-medium-expert", "hopper-medium-replay",
+            "hopper-medium-expert", "walker2d-medium-replay"]
+    nine = [f"{e}-{k}" for e in ("halfcheetah", "hopper", "walker2d") for k in ("medium", "medium-replay", "medium-expert")]
+    assert [(arg(w, "--algos"), arg(w, "--datasets"), arg(w, "--seeds")) for w in calls] == (
+        [("bc,pbc,td3bc,iql,qdot", f"{d}-d4rl-v5", "0,1,2") for d in rest]
+        + [("iql,qdot", f"{d}-d4rl-v5", "3,4") for d in nine] + [("advw", f"{d}-d4rl-v5", "0,1,2") for d in nine])
     tier = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "tier4", "DRY": "1"}, capture_output=True, text=True)
     assert tier.returncode == 0, tier.stderr
     assert tier.stdout.startswith(f"parsed: 6 runs, 0 done, under {tmp_path}/t/runs_1m")
