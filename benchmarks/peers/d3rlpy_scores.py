@@ -115,7 +115,9 @@ file's ``d4rl_ref_min_score`` / ``d4rl_ref_max_score``, which qdot's d4rl-recipe
 D4RL's table for Hopper, HalfCheetah and Walker2d, as in ``qdot.data.registry.D4RL_REF``), or
 ``dataset``, the file's ``ref_min_score`` / ``ref_max_score``. Default: ``d4rl`` when the file has
 the ``d4rl_ref_*`` attributes, else ``dataset``. The first JSON line (the header) records the scale,
-the references, where they came from, and the settings given to d3rlpy.
+the references, where they came from, the settings given to d3rlpy, and ``provenance``: the commit of
+this checkout, the command, the machine (CPU model, count, the process's affinity, torch's threads)
+and the time; a continued run adds one ``resumed`` entry (its step and the same facts) per restart.
 
 Resume. After each evaluation line the run writes a checkpoint next to ``--out``
 (``<out>.ckpt``, replaced atomically): the step, d3rlpy's modules with their optimisers and learning
@@ -280,6 +282,34 @@ def evaluate(algo, name: str, env, episodes: int, target_return) -> float:
     return float(np.mean(returns))
 
 
+def provenance(argv) -> dict:
+    """Where the run came from, as qdot's runs record it (qdot.training.provenance, which the peer's
+    environment cannot import): the commit of this script's checkout, the command and the machine."""
+    import platform
+    import subprocess
+
+    here = str(Path(__file__).resolve().parent)
+    try:
+        commit = subprocess.run(["git", "-C", here, "rev-parse", "HEAD"], capture_output=True, text=True,
+                                timeout=10).stdout.strip() or "unknown"
+        dirty = bool(subprocess.run(["git", "-C", here, "status", "--porcelain", "--untracked-files=no"],
+                                    capture_output=True, text=True, timeout=10).stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        commit, dirty = "unknown", False
+    cpu = platform.processor() or platform.machine()
+    try:
+        cpu = next(ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
+                   if ln.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return {"commit": commit + ("-dirty" if dirty else ""),
+            "command": " ".join(["benchmarks/peers/d3rlpy_scores.py", *(argv if argv is not None else sys.argv[1:])]),
+            "machine": {"host": platform.node(), "processor": cpu, "cpus": os.cpu_count(),
+                        "affinity": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
+                        "torch_threads": torch.get_num_threads()},
+            "at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
 def checkpoint_path(out: Path) -> Path:
     """Where the run of ``out`` keeps its checkpoint."""
     return out.with_name(out.name + ".ckpt")
@@ -368,6 +398,8 @@ def main(argv=None):
         header |= {"target_return": target, "target_return_source": how}
     if a.algo in ("cql", "dt"):
         header["settings"] = settings(a.algo)
+    origin = provenance(argv)
+    header["provenance"] = origin
     lo, hi = refs["ref_min"], refs["ref_max"]
     algo = make_algo(a.algo, a.steps)
     env = gym.make(env_id)
@@ -387,7 +419,8 @@ def main(argv=None):
             refuse(f"{a.out}: expected the {start // a.eval_interval} evaluations up to the checkpoint's step {start}, "
                    f"found {len(kept)} (pass --fresh to start over)")
         restore(algo, a.algo, dataset, state)
-        header = state["header"]
+        header = state["header"]  # the first command's, with each continuation's provenance added
+        header["resumed"] = [*header.get("resumed", []), {"step": start, **origin}]
     stop = a.stop_after or a.steps
     if start >= stop:
         print(f"d3rlpy_scores.py: {a.out} is at step {start}: nothing to train up to {stop}")

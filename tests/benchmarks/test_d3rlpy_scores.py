@@ -87,8 +87,15 @@ def test_resume_is_bit_identical(algo, hdf5, tmp_path):
     assert pw.keys() == ps.keys() and len(pw) > 4
     for k in pw:
         np.testing.assert_array_equal(pw[k], ps[k], err_msg=k)
-    # the header of the continued file is the first run's
-    assert split.read_text().splitlines()[0] == whole.read_text().splitlines()[0]
+    # the header of the continued file is the first run's, with the continuation's provenance added
+    hw, hs = (json.loads(f.read_text().splitlines()[0]) for f in (whole, split))
+    resumed = hs.pop("resumed")
+    assert [r["step"] for r in resumed] == [10] and "resumed" not in hw
+    assert hs["provenance"]["command"].endswith(f"--out {split} --stop-after 10")
+    assert resumed[0]["command"].endswith(f"--out {split}") and resumed[0]["machine"]["cpus"] >= 1
+    for h in (hw, hs):
+        h.pop("provenance")
+    assert hs == hw
 
 
 def test_refusals_and_complete_file(hdf5, tmp_path):
