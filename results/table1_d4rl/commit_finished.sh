@@ -3,7 +3,9 @@
 # runs/, runs_1m/ and alpha/), leaving other staged changes alone (the commit names its paths).
 # Checkpoints are kept only where a figure reads them: Q-DOT on the medium-replay datasets, seed 0
 # (transport.png); the others are deleted once their run has finished (final.json: the sweep skips
-# it). Unfinished runs stay out of git (.gitignore here) and are left to the sweep.
+# it). Unfinished runs stay out of git (.gitignore here) and are left to the sweep. A peer's file
+# (reference/<algo>-<peer>/<dataset>-s<seed>.jsonl) is committed once its last evaluation is at its
+# header's steps; its checkpoint (<file>.ckpt, never committed) is then deleted.
 cd "$(dirname "$0")/../.."
 R=results/table1_d4rl
 paths=()
@@ -17,6 +19,16 @@ for f in $(find $R/runs $R/runs_1m $R/alpha -name final.json 2>/dev/null | sort)
     for x in "$d"/*; do [ "$x" = "$d/checkpoint.msgpack" ] || paths+=("$x"); done
   fi
 done
+for f in $(find $R/reference -name '*.jsonl' 2>/dev/null | sort); do
+  git ls-files --error-unmatch "$f" >/dev/null 2>&1 && continue
+  python3 - "$f" <<'PY' || continue
+import json, sys
+rows = [json.loads(x) for x in open(sys.argv[1]) if x.strip()]
+sys.exit(0 if len(rows) > 1 and rows[-1].get("step") == rows[0].get("steps") else 1)
+PY
+  rm -f "$f.ckpt"
+  paths+=("$f")
+done
 [ ${#paths[@]} -eq 0 ] && { echo "nothing new"; exit 0; }
 git add -f "${paths[@]}"
-git commit -q -m "Table 1 on the D4RL-matched data, finished runs: $(printf '%s\n' "${paths[@]}" | grep final.json | sed "s|$R/||; s|/default/|:|; s|/final.json||" | tr '\n' ' ')(results/table1_d4rl/run.sh)" -- "${paths[@]}" && git log --oneline | head -1
+git commit -q -m "Table 1 on the D4RL-matched data, finished runs: $(printf '%s\n' "${paths[@]}" | grep -E 'final.json$|[.]jsonl$' | grep -v '/evaluations.jsonl$\|/metrics.jsonl$' | sed "s|$R/||; s|/default/|:|; s|/final.json||" | tr '\n' ' ')(results/table1_d4rl/run.sh)" -- "${paths[@]}" && git log --oneline | head -1

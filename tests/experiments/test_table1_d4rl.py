@@ -486,3 +486,55 @@ def _empty_sections(S):
     """The smallest summary render_sections accepts: every section empty."""
     s, _ = S.summary(Path("/nonexistent-table"), transport=False, rliable=False, old_root=Path("/nonexistent-old"))
     return s
+
+
+@pytest.mark.fast
+def test_commit_finished_commits_finished_runs_and_complete_peers(tmp_path):
+    """commit_finished.sh commits each finished run (final.json) and each complete peer file (its last
+    evaluation at the header's steps) in one commit; it deletes checkpoints it no longer needs (a finished
+    run's, but Q-DOT's medium-replay seed 0's for the transport figure; a complete peer's) and leaves
+    unfinished runs and peers, with their checkpoints, out of git."""
+    import shutil
+    import subprocess
+
+    repo = tmp_path / "repo"
+    R = repo / "results" / "table1_d4rl"
+    R.mkdir(parents=True)
+    shutil.copy(ROOT / "results" / "table1_d4rl" / "commit_finished.sh", R)
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t",
+           "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"}
+    git = lambda *a: subprocess.run(["git", "-C", str(repo), *a], env=env, capture_output=True, text=True)  # noqa: E731
+    git("init", "-q")
+
+    def run_dir(rel, final):
+        d = R / "runs" / rel
+        d.mkdir(parents=True)
+        (d / "config.json").write_text("{}")
+        (d / "checkpoint.msgpack").write_bytes(b"x")
+        if final:
+            (d / "final.json").write_text("{}")
+        return d
+
+    done, kept, unfinished = (run_dir(f"iql/{HM}/default/s0", True),
+                              run_dir("qdot/hopper-medium-replay-d4rl-v5/default/s0", True),
+                              run_dir(f"iql/{HM}/default/s1", False))
+    ref = R / "reference"
+    (ref / "iql-d3rlpy").mkdir(parents=True)
+    (ref / "td3bc-d3rlpy").mkdir(parents=True)
+    complete, partial = ref / "iql-d3rlpy" / f"{HM}-s0.jsonl", ref / "td3bc-d3rlpy" / f"{HM}-s0.jsonl"
+    complete.write_text('{"steps": 10}\n{"step": 5}\n{"step": 10}\n')
+    partial.write_text('{"steps": 10}\n{"step": 5}\n')
+    for f in (complete, partial):
+        Path(str(f) + ".ckpt").write_bytes(b"c")
+    out = subprocess.run(["bash", str(R / "commit_finished.sh")], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    tracked = set(git("ls-files").stdout.split())
+    rel = lambda p: str(p.relative_to(repo))  # noqa: E731
+    assert tracked == {rel(done / "config.json"), rel(done / "final.json"), rel(kept / "config.json"),
+                       rel(kept / "final.json"), rel(kept / "checkpoint.msgpack"), rel(complete)}
+    assert not (done / "checkpoint.msgpack").exists() and (unfinished / "checkpoint.msgpack").exists()
+    assert not Path(str(complete) + ".ckpt").exists() and Path(str(partial) + ".ckpt").exists()
+    msg = git("log", "-1", "--format=%s").stdout
+    assert f"runs/iql/{HM}:s0" in msg and f"reference/iql-d3rlpy/{HM}-s0.jsonl" in msg and "td3bc" not in msg
+    again = subprocess.run(["bash", str(R / "commit_finished.sh")], env=env, capture_output=True, text=True)
+    assert again.stdout.strip() == "nothing new"
