@@ -128,3 +128,19 @@ def test_refusals_and_complete_file(hdf5, tmp_path):
     assert run(*common[:-1], done, "--steps", 10).returncode == 0
     r = run(*common[:-1], done, "--steps", 10)
     assert r.returncode == 0 and "is at step 10: nothing to train up to 10" in r.stdout
+
+
+def test_peer_environment_simulates_what_qdot_simulates():
+    """benchmarks/peers/env_parity.py: qdot's Python and the peer's (another Gymnasium, d3rlpy's pin) give
+    the same observations, rewards and time limits on the locomotion tasks, so the peer is scored on
+    qdot's dynamics."""
+    import sys
+
+    script = ROOT / "benchmarks" / "peers" / "env_parity.py"
+    ours, theirs = (subprocess.run([py, str(script)], capture_output=True, text=True, cwd=ROOT)
+                    for py in (sys.executable, str(PEER_PY)))
+    assert ours.returncode == 0 and theirs.returncode == 0, ours.stderr + theirs.stderr
+    a, b = json.loads(ours.stdout.splitlines()[-1]), json.loads(theirs.stdout.splitlines()[-1])
+    assert set(a["envs"]) == {"Hopper-v5", "Walker2d-v5", "HalfCheetah-v5"}
+    assert a["envs"] == b["envs"], (a["gymnasium"], b["gymnasium"])
+    assert all(v["steps"] > 3 and len(v["sha256"]) == 64 for v in a["envs"].values())
