@@ -439,6 +439,36 @@ def trends(runs_root: Path) -> dict:
     return {"late": list(TREND_LATE), "middle": list(TREND_MIDDLE), "cells": cells, "per_column": dict(counts)}
 
 
+#: The critic's logged metrics: IQL's Q and V losses and estimates, which Q-DOT learns alike (the
+#: actor never enters them).
+CRITIC_KEYS = ("q", "v", "critic_loss", "value_loss")
+
+
+def shared_critic(*roots: Path) -> dict:
+    """Per root (runs/, runs_1m/): of the dataset-seed pairs where IQL and Q-DOT have both finished, how
+    many log bit-identical critic metrics (CRITIC_KEYS) at every logged step. Q-DOT learns IQL's Q and
+    V from the data alone, and the two share a seed's initialisation and batches, so identical critics
+    mean that Q-DOT − IQL on a pair measures the policy extraction alone (a seed's pair shares every
+    random number the critic uses); ``differ`` lists the pairs where they part."""
+    out = {}
+    for root in roots:
+        runs = {(r.algo, r.dataset, r.seed): Path(r.path) for r in base().finished(root)}
+        pairs, differ = 0, []
+        for (a, d, seed), q_dir in sorted(runs.items()):
+            if a != "qdot" or ("iql", d, seed) not in runs:
+                continue
+            pairs += 1
+            rows = [[json.loads(x) for x in (p / "metrics.jsonl").read_text().splitlines() if x.strip()]
+                    for p in (q_dir, runs[("iql", d, seed)])]
+            same = (len(rows[0]) == len(rows[1]) > 0 and all(
+                x.get("step") == y.get("step") and all(x.get(k) == y.get(k) for k in CRITIC_KEYS)
+                for x, y in zip(*rows)))
+            if not same:
+                differ.append(f"{d} s{seed}")
+        out[Path(root).name] = {"pairs": pairs, "identical": pairs - len(differ), "differ": differ}
+    return out
+
+
 def core_hours(runs_root: Path, root_1m: Path, alpha_root: Path) -> dict:
     """Core-hours of the finished runs per column (the old table's core_seconds: training from the
     logged rates, evaluation from final.json), tier 4 and the ablation apart."""
@@ -513,7 +543,8 @@ def summary(root: Path = HERE, transport: bool = True, rliable: bool = True,
             "rliable": rliable_summary(runs) if rliable else None,
             "tier4": tier4(t, t1m), "alpha": alpha_summary(alpha),
             "transport": [base().transport_stats(d) for d in transport_runs(runs)] if transport else [],
-            "trends": trends(runs), "core_hours": core_hours(runs, r1m, alpha),
+            "trends": trends(runs), "shared_critic": shared_critic(runs, r1m),
+            "core_hours": core_hours(runs, r1m, alpha),
             "reference": ref, "reference_over_seeds": peer_over_seeds(ref, t),
             "old_table": old_comparison(t, old_root)}, t
 
@@ -679,6 +710,16 @@ def render_sections(s: dict) -> str:
                     f"p < {TEST_LEVEL:g}; with 3 seeds p is 0.25 at the least, so no cell is ordered and \"seeds "
                     "up\" says how many rose. A rising cell was still learning when the 100k budget (and its "
                     "compressed schedules) ended.", ""]
+    sc = {k: v for k, v in (s.get("shared_critic") or {}).items() if v["pairs"]}
+    if sc:
+        out += ["### IQL and Q-DOT share their critic", ""]
+        out += [f"* {k}/: {v['identical']} of {v['pairs']} dataset-seed pairs log identical Q, V and critic and "
+                f"value losses at every logged step" + (f"; they differ on {', '.join(v['differ'])}" if v["differ"]
+                                                         else "") + "." for k, v in sc.items()]
+        out += ["", "Q-DOT learns IQL's Q and V (expectile regression and the TD loss on the data; the actor never "
+                    "enters them), from the same seed's initialisation and batches, so on a pair with identical "
+                    "critics Q-DOT − IQL measures the policy extraction alone: the pairing by dataset and seed "
+                    "removes the critic's variance from the comparison.", ""]
     out += ["### core-hours of the finished runs", "", "| column | core-hours |", "|---|---|"]
     out += [f"| {ALGO_NAMES.get(k.split(' ')[0], k.split(' ')[0])}{k[len(k.split(' ')[0]):]} | {v:.2f} |"
             for k, v in s["core_hours"].items()]

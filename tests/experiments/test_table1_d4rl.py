@@ -538,3 +538,27 @@ def test_commit_finished_commits_finished_runs_and_complete_peers(tmp_path):
     assert f"runs/iql/{HM}:s0" in msg and f"reference/iql-d3rlpy/{HM}-s0.jsonl" in msg and "td3bc" not in msg
     again = subprocess.run(["bash", str(R / "commit_finished.sh")], env=env, capture_output=True, text=True)
     assert again.stdout.strip() == "nothing new"
+
+
+@pytest.mark.fast
+def test_shared_critic_compares_every_logged_step(S, tmp_path):
+    """IQL's and Q-DOT's critic metrics, pair by pair: identical at every step counts; one value apart
+    at one step, or a missing step, makes the pair differ; an IQL run without its Q-DOT pair is no pair."""
+    runs = tmp_path / "runs"
+
+    def metrics(d, rows):
+        (d / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+
+    crit = [{"step": k, "q": 1.0 + k, "v": 0.5 * k, "critic_loss": 0.1, "value_loss": 0.2, "actor_loss": 9.0}
+            for k in (1000, 2000)]
+    for seed in range(3):
+        metrics(_run(runs, "iql", HM, seed, [1.0]), crit)
+    metrics(_run(runs, "qdot", HM, 0, [2.0]), [dict(r, actor_loss=-5.0) for r in crit])  # actors may differ
+    metrics(_run(runs, "qdot", HM, 1, [2.0]), [crit[0], dict(crit[1], v=crit[1]["v"] + 1e-7)])
+    metrics(_run(runs, "qdot", HM, 2, [2.0]), crit[:1])
+    out = S.shared_critic(runs, tmp_path / "runs_1m")
+    assert out["runs"] == {"pairs": 3, "identical": 1, "differ": [f"{HM} s1", f"{HM} s2"]}
+    assert out["runs_1m"] == {"pairs": 0, "identical": 0, "differ": []}
+    md = S.render_sections({**_empty_sections(S), "shared_critic": out})
+    assert f"* runs/: 1 of 3 dataset-seed pairs log identical Q, V and critic and value losses at every logged step; " \
+           f"they differ on {HM} s1, {HM} s2." in md and "runs_1m/: 0 of" not in md
