@@ -31,7 +31,9 @@
 #           continues from its checkpoint (<out>.ckpt, written after every evaluation: a stopped
 #           peer loses at most one interval, bit-identically resumed; a file without one starts
 #           again); pinned to CORES' first CPU (IQL / TD3+BC ~1 core-h each here, CQL ~9, so a CQL
-#           peer spans sessions; PEER_ALGOS, default "iql td3bc cql", picks which and in what order)
+#           peer spans sessions; PEER_ALGOS, default "iql td3bc cql", picks which and in what order;
+#           PEER_DATASETS (comma-separated, default the three) and PEER_SEEDS (default 0) pick the rest,
+#           e.g. PEER_ALGOS=iql PEER_DATASETS=hopper-medium-d4rl-v5 PEER_SEEDS=1,2 for more peer seeds)
 #   cqldt   the CQL/DT issue's check against the peer: qdot's CQL and DT (the same run directories as
 #           tier3's) and d3rlpy's (the peers' files) on hopper-medium and walker2d-medium-replay,
 #           seeds 0-2; seed by seed, each of qdot's runs followed by its peer, so that the pairs land
@@ -53,6 +55,7 @@ PY=${PY:-$PWD/.venv/bin/python}
 PARTS=${PARTS:-tier1a tier1b tier2 advw tier3 tier4 alpha}
 PEER_PY=${PEER_PY:-$PWD/.venv-d3rlpy/bin/python}
 PEER_ALGOS=${PEER_ALGOS:-iql td3bc cql}
+PEER_SEEDS=${PEER_SEEDS:-0}
 DATA=${QDOT_DATA_DIR:-$HOME/.qdot/data}/generated
 DATASETS=$(for e in halfcheetah hopper walker2d; do for k in medium medium-replay medium-expert; do
   printf '%s,' "$e-$k-d4rl-v5"; done; done | sed 's/,$//')
@@ -119,7 +122,8 @@ for part in $PARTS; do
       -- "${TRAIN[@]}" --eval-interval 10000 ;;
     alpha) sweep 0,1,2 100000 --algos qdot --datasets hopper-medium-d4rl-v5 --grid alpha=1,5,20,100 \
       --root "$ROOT/alpha" -- "${TRAIN[@]}" --eval-interval 5000 ;;
-    peers) for algo in $PEER_ALGOS; do for ds in ${FIRST//,/ }; do peer "$algo" "$ds" 0; done; done ;;
+    peers) for algo in $PEER_ALGOS; do for ds in $(echo "${PEER_DATASETS:-$FIRST}" | tr , ' '); do
+        for s in $(echo "$PEER_SEEDS" | tr , ' '); do peer "$algo" "$ds" "$s"; done; done; done ;;
     cqldt) for s in $(echo "${SEEDS:-0,1,2}" | tr , ' '); do
         for ds in hopper-medium-d4rl-v5 walker2d-medium-replay-d4rl-v5; do
           SEEDS=$s sweep "$s" 100000 --algos cql --datasets "$ds" --root "$ROOT/runs" \

@@ -354,6 +354,14 @@ def test_run_sh_parts_parse_refuse_and_peers_skip_complete_files(tmp_path):
     assert some.returncode == 0, some.stderr
     assert [ln.split("--algo ")[1].split()[0] if "--algo" in ln else "done" for ln in some.stdout.splitlines()] == (
         ["td3bc"] * 3 + ["iql", "done", "iql"])
+    # PEER_DATASETS and PEER_SEEDS pick the rest
+    more = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "peers", "DRY": "1", "PEER_ALGOS": "iql",
+                                                          "PEER_DATASETS": HM, "PEER_SEEDS": "1,2"},
+                          capture_output=True, text=True)
+    assert more.returncode == 0, more.stderr
+    assert [ln.split("--out ")[1] for ln in more.stdout.splitlines()] == [
+        f"{ref}/iql-d3rlpy/{HM}-s1.jsonl", f"{ref}/iql-d3rlpy/{HM}-s2.jsonl"]
+    assert all(f"--seed {k} " in ln for k, ln in zip((1, 2), more.stdout.splitlines()))
     # a real (not DRY) call keeps the incomplete file for the peer to continue from its checkpoint: a fake
     # peer Python records its arguments and the file's first line as it finds it
     fake = tmp_path / "peer.sh"
