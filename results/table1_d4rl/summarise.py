@@ -444,6 +444,32 @@ def trends(runs_root: Path) -> dict:
 CRITIC_KEYS = ("q", "v", "critic_loss", "value_loss")
 
 
+def _critic_rows(run_dir: Path) -> list[dict]:
+    return [json.loads(x) for x in (Path(run_dir) / "metrics.jsonl").read_text().splitlines() if x.strip()]
+
+
+def _same_critic(a: list[dict], b: list[dict]) -> bool:
+    return len(a) == len(b) > 0 and all(x.get("step") == y.get("step") and all(x.get(k) == y.get(k) for k in CRITIC_KEYS)
+                                        for x, y in zip(a, b))
+
+
+def schedule_pairs(runs_root: Path, root_1m: Path) -> list[dict]:
+    """Each algorithm, dataset and seed with a finished 100k run and a finished 1M run: whether the two
+    log identical critic metrics (CRITIC_KEYS) at every step the 100k run logged. The critic has no
+    schedule, so where they are identical the two runs differ up to 100k only in the actor's learning
+    rate (decayed to 0 by 100k in one, still at 98% of its peak at 100k in the other)."""
+    short = {(r.algo, r.dataset, r.seed): Path(r.path) for r in base().finished(runs_root)}
+    out = []
+    for r in base(STEPS_1M).finished(root_1m):
+        key = (r.algo, r.dataset, r.seed)
+        if key in short:
+            a = _critic_rows(short[key])
+            b = [x for x in _critic_rows(Path(r.path)) if x.get("step", 0) <= STEPS]
+            out.append({"algo": r.algo, "dataset": r.dataset, "seed": r.seed, "steps_compared": len(a),
+                        "identical": _same_critic(a, b)})
+    return sorted(out, key=lambda v: (v["algo"], v["dataset"], v["seed"]))
+
+
 def shared_critic(*roots: Path) -> dict:
     """Per root (runs/, runs_1m/): of the dataset-seed pairs where IQL and Q-DOT have both finished, how
     many log bit-identical critic metrics (CRITIC_KEYS) at every logged step. Q-DOT learns IQL's Q and
@@ -458,12 +484,7 @@ def shared_critic(*roots: Path) -> dict:
             if a != "qdot" or ("iql", d, seed) not in runs:
                 continue
             pairs += 1
-            rows = [[json.loads(x) for x in (p / "metrics.jsonl").read_text().splitlines() if x.strip()]
-                    for p in (q_dir, runs[("iql", d, seed)])]
-            same = (len(rows[0]) == len(rows[1]) > 0 and all(
-                x.get("step") == y.get("step") and all(x.get(k) == y.get(k) for k in CRITIC_KEYS)
-                for x, y in zip(*rows)))
-            if not same:
+            if not _same_critic(_critic_rows(q_dir), _critic_rows(runs[("iql", d, seed)])):
                 differ.append(f"{d} s{seed}")
         out[Path(root).name] = {"pairs": pairs, "identical": pairs - len(differ), "differ": differ}
     return out
@@ -543,7 +564,7 @@ def summary(root: Path = HERE, transport: bool = True, rliable: bool = True,
             "rliable": rliable_summary(runs) if rliable else None,
             "tier4": tier4(t, t1m), "alpha": alpha_summary(alpha),
             "transport": [base().transport_stats(d) for d in transport_runs(runs)] if transport else [],
-            "trends": trends(runs), "shared_critic": shared_critic(runs, r1m),
+            "trends": trends(runs), "shared_critic": shared_critic(runs, r1m), "schedule_pairs": schedule_pairs(runs, r1m),
             "core_hours": core_hours(runs, r1m, alpha),
             "reference": ref, "reference_over_seeds": peer_over_seeds(ref, t),
             "old_table": old_comparison(t, old_root)}, t
@@ -720,6 +741,13 @@ def render_sections(s: dict) -> str:
                     "enters them), from the same seed's initialisation and batches, so on a pair with identical "
                     "critics Q-DOT − IQL measures the policy extraction alone: the pairing by dataset and seed "
                     "removes the critic's variance from the comparison.", ""]
+    sp = s.get("schedule_pairs") or []
+    if sp:
+        out += ["A seed's 100k and 1M runs: " + "; ".join(
+            f"{ALGO_NAMES.get(v['algo'], v['algo'])} {v['dataset']} seed {v['seed']}: "
+            f"{'identical' if v['identical'] else '**not identical**'} critic metrics at the 100k run's "
+            f"{v['steps_compared']} logged steps" for v in sp) + ". Where identical, the two runs differ up to 100k "
+                "only in the actor's learning rate (the cosine decay fitted to each run's length).", ""]
     out += ["### core-hours of the finished runs", "", "| column | core-hours |", "|---|---|"]
     out += [f"| {ALGO_NAMES.get(k.split(' ')[0], k.split(' ')[0])}{k[len(k.split(' ')[0]):]} | {v:.2f} |"
             for k, v in s["core_hours"].items()]

@@ -564,9 +564,18 @@ def test_shared_critic_compares_every_logged_step(S, tmp_path):
     metrics(_run(runs, "qdot", HM, 0, [2.0]), [dict(r, actor_loss=-5.0) for r in crit])  # actors may differ
     metrics(_run(runs, "qdot", HM, 1, [2.0]), [crit[0], dict(crit[1], v=crit[1]["v"] + 1e-7)])
     metrics(_run(runs, "qdot", HM, 2, [2.0]), crit[:1])
+    # a seed's 1M run beside its 100k run: identical over the 100k run's steps (later steps are not compared)
+    r1m = tmp_path / "runs_1m"
+    metrics(_run(r1m, "iql", HM, 0, [1.0], steps=1_000_000), crit + [dict(crit[0], step=200_000, q=99.0)])
+    metrics(_run(r1m, "iql", HM, 1, [1.0], steps=1_000_000), [crit[0], dict(crit[1], q=0.0)])
+    assert S.schedule_pairs(runs, r1m) == [
+        {"algo": "iql", "dataset": HM, "seed": 0, "steps_compared": 2, "identical": True},
+        {"algo": "iql", "dataset": HM, "seed": 1, "steps_compared": 2, "identical": False}]
     out = S.shared_critic(runs, tmp_path / "runs_1m")
     assert out["runs"] == {"pairs": 3, "identical": 1, "differ": [f"{HM} s1", f"{HM} s2"]}
     assert out["runs_1m"] == {"pairs": 0, "identical": 0, "differ": []}
-    md = S.render_sections({**_empty_sections(S), "shared_critic": out})
+    md = S.render_sections({**_empty_sections(S), "shared_critic": out, "schedule_pairs": S.schedule_pairs(runs, r1m)})
+    assert (f"A seed's 100k and 1M runs: IQL {HM} seed 0: identical critic metrics at the 100k run's 2 logged steps; "
+            f"IQL {HM} seed 1: **not identical** critic metrics") in md
     assert f"* runs/: 1 of 3 dataset-seed pairs log identical Q, V and critic and value losses at every logged step; " \
            f"they differ on {HM} s1, {HM} s2." in md and "runs_1m/: 0 of" not in md
