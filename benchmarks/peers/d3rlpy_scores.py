@@ -110,7 +110,9 @@ decreased by each reward, as qdot's ``step_context`` does.
 Episodes end at ``terminals`` or ``timeouts``, as d3rlpy reads D4RL. Every ``--eval-interval``
 steps the greedy policy plays ``--episodes`` episodes (seeds 0, 1, ...); one JSON line per
 evaluation gives the step, the mean return and the normalised score 100 * (R - min) / (max - min),
-as qdot reports it. ``--ref-scale`` chooses min and max: ``d4rl``, D4RL's reference returns (the
+as qdot reports it; for td3bc, iql and cql also ``q_data``, the critics' mean Q at the data's actions over a
+fixed probe of 2,048 of the file's transitions (qdot's runs log ``q``, the same mean over a training batch), and
+``train_metrics``, d3rlpy's mean losses over the interval. ``--ref-scale`` chooses min and max: ``d4rl``, D4RL's reference returns (the
 file's ``d4rl_ref_min_score`` / ``d4rl_ref_max_score``, which qdot's d4rl-recipe files carry, else
 D4RL's table for Hopper, HalfCheetah and Walker2d, as in ``qdot.data.registry.D4RL_REF``), or
 ``dataset``, the file's ``ref_min_score`` / ``ref_max_score``. Default: ``d4rl`` when the file has
@@ -167,6 +169,8 @@ DT_SETTINGS = dict(context_size=20, num_layers=3, num_heads=1, embed_size=128, e
                    reward_scaler="MultiplyRewardScaler(0.001)",
                    observation_scaler="StandardObservationScaler(eps=1e-6)",
                    max_timestep=1000, position_encoding_type="SIMPLE")
+#: The probe of data transitions whose mean Q each evaluation line records (``q_data``), and its seed.
+PROBE_SIZE, PROBE_SEED = 2048, 0
 #: The default batch size of each algorithm (qdot's: 256, DT 64 windows).
 BATCH_SIZES = {"td3bc": 256, "iql": 256, "cql": CQL_SETTINGS["batch_size"], "dt": DT_SETTINGS["batch_size"]}
 
@@ -386,6 +390,11 @@ def main(argv=None):
         arrays = {k: f[k][:].astype(np.float32) for k in ("observations", "actions", "rewards", "terminals",
                                                           "timeouts")}
     dataset = d3rlpy.dataset.MDPDataset(**arrays)
+    # a fixed probe of the data's transitions for the critic's mean Q (its own generator: the global
+    # random states, which a resume restores, are untouched)
+    probe = np.random.default_rng(PROBE_SEED).choice(len(arrays["rewards"]), min(PROBE_SIZE, len(arrays["rewards"])),
+                                                      replace=False)
+    probe_obs, probe_act = arrays["observations"][probe], arrays["actions"][probe]
     target = None
     header = {"algo": a.algo, "dataset": str(a.dataset.name), "env_id": env_id, "seed": a.seed, "steps": a.steps,
               "eval_interval": a.eval_interval, "episodes": a.episodes,
@@ -433,11 +442,17 @@ def main(argv=None):
             out.write(ln + "\n")
         out.flush()
 
-        def record(done: int):
+        def record(done: int, metrics=None):
             t0 = time.perf_counter()
             ret = evaluate(algo, a.algo, env, a.episodes, target)
-            out.write(json.dumps({"step": done, "return": ret, "normalized": 100 * (ret - lo) / (hi - lo),
-                                  "eval_s": time.perf_counter() - t0}) + "\n")
+            line = {"step": done, "return": ret, "normalized": 100 * (ret - lo) / (hi - lo),
+                    "eval_s": time.perf_counter() - t0}
+            if a.algo != "dt":  # the critic's mean Q at the probe's data actions, over its critics
+                line["q_data"] = float(np.mean(algo.predict_value(probe_obs, probe_act)))
+            if metrics:
+                line["train_metrics"] = {k: float(v) for k, v in metrics.items()
+                                         if isinstance(v, (int, float)) and not k.startswith("time_")}
+            out.write(json.dumps(line) + "\n")
             out.flush()
             save_checkpoint(ckpt, algo, done, header)
 
@@ -450,9 +465,9 @@ def main(argv=None):
             algo.fit(dataset, n_steps=n, n_steps_per_epoch=a.eval_interval, callback=callback, **kw)
         else:
             done = start
-            for _ in algo.fitter(dataset, n_steps=n, n_steps_per_epoch=a.eval_interval, **kw):
+            for _, metrics in algo.fitter(dataset, n_steps=n, n_steps_per_epoch=a.eval_interval, **kw):
                 done += a.eval_interval
-                record(done)
+                record(done, metrics)
 
 
 if __name__ == "__main__":

@@ -81,6 +81,15 @@ def test_resume_is_bit_identical(algo, hdf5, tmp_path):
     r = run(*common, "--out", split)  # continues from step 10
     assert r.returncode == 0, r.stderr
     assert evals(split) == evals(whole) and [e["step"] for e in evals(whole)] == [10, 20, 30]
+    # the critic's mean Q on the probe and d3rlpy's interval losses (not for DT, which has no critic)
+    for e in evals(whole):
+        if algo == "dt":
+            assert "q_data" not in e and "train_metrics" not in e
+        else:
+            assert np.isfinite(e["q_data"]) and e["train_metrics"] and all(np.isfinite(list(e["train_metrics"].values())))
+            assert "critic_loss" in e["train_metrics"] and not any(k.startswith("time_") for k in e["train_metrics"])
+    if algo != "dt":
+        assert len({e["q_data"] for e in evals(whole)}) == 3  # the critic moves between evaluations
     pw, (step_w, grad_w) = params(Path(str(whole) + ".ckpt"))
     ps, (step_s, grad_s) = params(Path(str(split) + ".ckpt"))
     assert (step_w, grad_w) == (step_s, grad_s) == ("30", "30")
