@@ -509,7 +509,10 @@ def test_commit_finished_commits_finished_runs_and_complete_peers(tmp_path):
     R = repo / "results" / "table1_d4rl"
     R.mkdir(parents=True)
     shutil.copy(ROOT / "results" / "table1_d4rl" / "commit_finished.sh", R)
-    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t",
+    import sys
+
+    env = {"PATH": f"{Path(sys.executable).parent}:/usr/bin:/bin", "HOME": str(tmp_path), "GIT_AUTHOR_NAME": "t",
+           "GIT_AUTHOR_EMAIL": "t@t",
            "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"}
     git = lambda *a: subprocess.run(["git", "-C", str(repo), *a], env=env, capture_output=True, text=True)  # noqa: E731
     git("init", "-q")
