@@ -394,14 +394,22 @@ def peer_over_seeds(reference: dict, t: dict) -> dict:
 
 
 def seed_noise(ours, peer: float) -> dict | None:
-    """Whether a peer's score lies within qdot's seed noise: qdot's mean over seeds ± 2 sample
-    standard deviations (None with fewer than 2 seeds: no spread to judge by)."""
+    """Whether a peer's score (one seed) is consistent with qdot's seeds: inside the 95% prediction
+    interval for one more seed of qdot, mean ± t(0.975, n - 1) · sd · sqrt(1 + 1/n), with the sample
+    standard deviation over qdot's n seeds (normal seeds assumed). None with fewer than 2 seeds: no
+    spread to judge by. With 3 seeds the half-width is 4.97 sd (t(0.975, 2) = 4.30): mean ± 2 sd, the
+    band used before 2026-12-18, ignored how little 3 seeds say about the spread and called too much
+    a disagreement."""
+    from scipy import stats
+
     if len(ours) < 2:
         return None
     x = np.asarray(ours, dtype=np.float64)
-    m, sd = float(x.mean()), float(x.std(ddof=1))
-    band = [m - 2 * sd, m + 2 * sd]
-    return {"band": band, "within": bool(band[0] <= peer <= band[1])}
+    n, m, sd = len(x), float(x.mean()), float(x.std(ddof=1))
+    half = float(stats.t.ppf(0.975, n - 1)) * sd * float(np.sqrt(1.0 + 1.0 / n))
+    band = [m - half, m + half]
+    return {"band": band, "within": bool(band[0] <= peer <= band[1]),
+            "method": f"95% prediction interval for one more seed (t, {n - 1} df)"}
 
 
 #: "Still learning at 100k?": the mean of the last three evaluations against the mean of the three
@@ -785,8 +793,9 @@ def render_sections(s: dict) -> str:
                        f"{one('final')} | {one('last3')} | {seeds_cell} | {_noise(v['within_seed_noise'])} |")
         out += ["", "The peer's scores recomputed from its returns on D4RL's reference scale (its own `normalized`, "
                     "on the scale its header names, is kept in summary.json as peer_normalized); its last three "
-                    "are its last three evaluations. Seed noise: qdot's mean over seeds ± 2 sample standard "
-                    "deviations of the last three; a peer outside it disagrees beyond seed noise (a single peer "
+                    "are its last three evaluations. Seed noise: the 95% prediction interval for one more seed of "
+                    "qdot's last three, mean ± t(0.975, n − 1) · sd · √(1 + 1/n) over qdot's n seeds (3 seeds: "
+                    "± 4.97 sd); a peer outside it disagrees beyond seed noise (a single peer "
                     "seed, so a lead, not a test).", ""]
     if s.get("reference_over_seeds"):
         out += ["#### over seeds: qdot's mean minus the peer's", "",

@@ -228,16 +228,19 @@ def test_tier4_alpha_peers_and_empty_columns(S, tmp_path):
     assert v["peer_score"]["final"] == pytest.approx(d4(2500.0))
     assert v["peer_score"]["last3"] == pytest.approx(d4(2000.0)) and v["peer_normalized"]["final"] == 0.0
     assert v["qdot_same_seed"] == {"final": 33.0, "last3": 33.0}
-    # seed noise: qdot's last three over seeds (30, 33): mean 31.5 ± 2 sd (sd = 3 / sqrt 2); the peer's
-    # 62.1 lies outside
-    sd = 3 / np.sqrt(2)
-    assert v["within_seed_noise"]["band"] == pytest.approx([31.5 - 2 * sd, 31.5 + 2 * sd])
-    assert v["within_seed_noise"]["within"] is False
-    assert S.seed_noise([30.0, 33.0], 31.0)["within"] is True and S.seed_noise([30.0], 31.0) is None
+    # seed noise: the 95% prediction interval for one more seed from qdot's last three over seeds (30, 33):
+    # mean 31.5 ± t(0.975, 1) sd sqrt(1 + 1/2), t = 12.7062, sd = 3 / sqrt 2: ± 33.01; the peer's 62.1 is inside
+    half = 12.706204736 * (3 / np.sqrt(2)) * np.sqrt(1.5)
+    assert v["within_seed_noise"]["band"] == pytest.approx([31.5 - half, 31.5 + half])
+    assert v["within_seed_noise"]["within"] is True
+    # three seeds (30, 33, 36): sd 3, t(0.975, 2) = 4.302653, sqrt(4/3): ± 14.905, so [18.09, 47.91]
+    three = S.seed_noise([30.0, 33.0, 36.0], 60.0)
+    assert three["band"] == pytest.approx([33.0 - 14.9048, 33.0 + 14.9048], abs=1e-3) and three["within"] is False
+    assert S.seed_noise([30.0, 33.0, 36.0], 47.0)["within"] is True and S.seed_noise([30.0], 31.0) is None
     # only two seeds: no column has a total, every column but IQL and Q-DOT is empty
     assert s["ranking"]["final"]["locomotion_total"] == {} and s["ranking"]["final"]["qdot_rank"] is None
     md = S.render_sections(s)
-    assert "| **no** [27.3, 35.7] |" in md
+    assert "| yes [-1.5, 64.5] |" in md
     assert "| 1M | 0,1,2 | +10.0 [+5.0, +15.0]" in md and "| paper (1M, hopper-medium-v2) | | +10.4 |" in md
     assert "Q-DOT's locomotion total: not complete yet" in md
     # figures: curves and alpha; no transport.png without a kept Q-DOT medium-replay checkpoint
