@@ -555,6 +555,64 @@ def test_commit_finished_commits_finished_runs_and_complete_peers(tmp_path):
 
 
 @pytest.mark.fast
+def test_commit_progress_commits_unfinished_runs_for_a_fresh_checkout(tmp_path):
+    """commit_progress.sh commits each unfinished run with its checkpoint and each incomplete peer with
+    its .ckpt (so that a new checkout resumes them), names the step each stands at, and commits nothing
+    twice; once they finish, commit_finished.sh commits them and removes those checkpoints from git."""
+    import shutil
+    import subprocess
+    import sys
+
+    repo = tmp_path / "repo"
+    R = repo / "results" / "table1_d4rl"
+    R.mkdir(parents=True)
+    for f in ("commit_finished.sh", "commit_progress.sh"):
+        shutil.copy(ROOT / "results" / "table1_d4rl" / f, R)
+    env = {"PATH": f"{Path(sys.executable).parent}:/usr/bin:/bin", "HOME": str(tmp_path), "GIT_AUTHOR_NAME": "t",
+           "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"}
+    git = lambda *a: subprocess.run(["git", "-C", str(repo), *a], env=env, capture_output=True, text=True)  # noqa: E731
+    sh = lambda f: subprocess.run(["bash", str(R / f)], env=env, capture_output=True, text=True)  # noqa: E731
+    git("init", "-q")
+    rel = lambda p: str(p.relative_to(repo))  # noqa: E731
+    run = R / "runs_1m" / "qdot" / HM / "default" / "s0"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text("{}")
+    (run / "checkpoint.msgpack").write_bytes(b"x")
+    (run / "evaluations.jsonl").write_text('{"step": 10000}\n{"step": 20000}\n')
+    done = R / "runs" / "iql" / HM / "default" / "s0"  # finished: not commit_progress's
+    done.mkdir(parents=True)
+    (done / "checkpoint.msgpack").write_bytes(b"y")
+    (done / "final.json").write_text("{}")
+    peer = R / "reference" / "iql-d3rlpy" / f"{HM}-s1.jsonl"
+    peer.parent.mkdir(parents=True)
+    peer.write_text('{"steps": 10}\n{"step": 5}\n')
+    Path(str(peer) + ".ckpt").write_bytes(b"c")
+    out = sh("commit_progress.sh")
+    assert out.returncode == 0, out.stderr
+    tracked = set(git("ls-files").stdout.split())
+    assert tracked == {rel(run / "config.json"), rel(run / "checkpoint.msgpack"), rel(run / "evaluations.jsonl"),
+                       rel(peer), rel(peer) + ".ckpt"}
+    msg = git("log", "-1", "--format=%s").stdout
+    assert f"runs_1m/qdot/{HM}:s0@20000" in msg and f"iql-d3rlpy/{HM}-s1.jsonl@5" in msg and "runs/iql" not in msg
+    assert sh("commit_progress.sh").stdout.strip() == "nothing new in progress"
+    (run / "checkpoint.msgpack").write_bytes(b"x2")  # trained on: committed again
+    assert sh("commit_progress.sh").returncode == 0 and "@20000" in git("log", "-1", "--format=%s").stdout
+    assert git("show", f"HEAD:{rel(run / 'checkpoint.msgpack')}").stdout == "x2"
+    # both finish: commit_finished.sh commits them and takes their checkpoints out of git
+    (run / "final.json").write_text("{}")
+    peer.write_text('{"steps": 10}\n{"step": 5}\n{"step": 10}\n')
+    out = sh("commit_finished.sh")
+    assert out.returncode == 0, out.stderr
+    tracked = set(git("ls-files").stdout.split())
+    assert rel(run / "checkpoint.msgpack") not in tracked and rel(peer) + ".ckpt" not in tracked
+    assert {rel(run / "final.json"), rel(peer), rel(done / "final.json")} <= tracked
+    assert git("status", "--porcelain", "--", rel(R / "runs"), rel(R / "runs_1m"), rel(R / "reference")).stdout.strip() == ""
+    assert git("show", f"HEAD:{rel(peer)}").stdout == peer.read_text()
+    assert sh("commit_finished.sh").stdout.strip() == "nothing new"
+    assert sh("commit_progress.sh").stdout.strip() == "nothing in progress"
+
+
+@pytest.mark.fast
 def test_shared_critic_compares_every_logged_step(S, tmp_path):
     """IQL's and Q-DOT's critic metrics, pair by pair: identical at every step counts; one value apart
     at one step, or a missing step, makes the pair differ; an IQL run without its Q-DOT pair is no pair."""
