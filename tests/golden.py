@@ -109,22 +109,12 @@ def versions() -> dict:
 
 
 def machine_class() -> str:
-    """The CPU class whose XLA numerics the agent hashes belong to: the architecture and its widest
-    vector extension (``x86_64-avx512``, ``x86_64-avx2``, ...). XLA's CPU code differs between them,
-    so the same program rounds differently: the agent hashes are recorded per class (the generated
-    datasets come out the same on both recorded classes, and are recorded once)."""
-    import platform
+    """The CPU class whose XLA numerics the agent hashes belong to (``qdot.training.provenance.cpu_class``,
+    which every run records): the agent hashes are recorded per class, and so are the datasets whose
+    bytes differ between classes (``datasets_by_class``; the others once, under ``datasets``)."""
+    from qdot.training.provenance import cpu_class
 
-    flags = set()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith(("flags", "Features")):
-                flags = set(line.split(":", 1)[1].split())
-                break
-    except OSError:
-        pass
-    ext = next((e for e in ("avx512f", "avx2", "avx", "sse4_2", "asimd", "sve") if e in flags), None)
-    return platform.machine() + (f"-{ext.removesuffix('f')}" if ext else "")
+    return cpu_class()
 
 
 def current() -> dict:
@@ -133,10 +123,31 @@ def current() -> dict:
 
 
 def updated(golden: dict, hashes: dict) -> dict:
-    """golden.json with this machine class's agent hashes (other classes kept), the datasets and versions."""
+    """golden.json with this machine class's agent hashes (other classes kept), the datasets and versions.
+
+    ``datasets`` holds one hash per dataset for every class; where this class's bytes differ from it
+    (the d4rl recipe's medium: its batched policy call rounds per class), this class's hash goes under
+    ``datasets_by_class``. A deliberate change to a dataset is recorded by ``--update`` on each class."""
+    cls = hashes["machine_class"]
     agents = dict(golden.get("agents", {}))
-    agents[hashes["machine_class"]] = hashes["agents"]
-    return {"agents": agents, "datasets": hashes["datasets"], "versions": hashes["versions"]}
+    agents[cls] = hashes["agents"]
+    shared = dict(golden.get("datasets") or {})
+    for k, v in hashes["datasets"].items():
+        shared.setdefault(k, v)
+    shared = {k: shared[k] for k in hashes["datasets"]}
+    by_class = {c: d for c, d in (golden.get("datasets_by_class") or {}).items() if c != cls}
+    own = {k: v for k, v in hashes["datasets"].items() if shared[k] != v}
+    if own:
+        by_class[cls] = own
+    out = {"agents": agents, "datasets": shared}
+    if by_class:
+        out["datasets_by_class"] = by_class
+    return {**out, "versions": hashes["versions"]}
+
+
+def expected_datasets(golden: dict, cls: str) -> dict:
+    """The dataset hashes a machine of class ``cls`` must reproduce."""
+    return {**golden["datasets"], **(golden.get("datasets_by_class") or {}).get(cls, {})}
 
 
 if __name__ == "__main__":

@@ -32,6 +32,13 @@ def test_matches_the_recorded_hashes(hashes, kind):
                                          f"(recorded: {sorted(golden['agents'])}); record them with "
                                          "python tests/golden.py --update on unchanged code")
         golden = {"agents": golden["agents"][cls], "versions": golden["versions"]}
+    else:  # the d4rl recipe's medium differs between classes: those classes' own hashes
+        sys.path.insert(0, str(HERE))
+        try:
+            from golden import expected_datasets
+        finally:
+            sys.path.remove(str(HERE))
+        golden = dict(golden, datasets=expected_datasets(golden, hashes["machine_class"]))
     changed = {k: (golden[kind].get(k), v) for k, v in hashes[kind].items() if golden[kind].get(k) != v}
     drift = {k: (golden["versions"].get(k), v) for k, v in hashes["versions"].items() if golden["versions"].get(k) != v}
     assert not changed, (f"{kind} changed bit for bit: {sorted(changed)}; "
@@ -83,3 +90,15 @@ def test_agent_hashes_are_recorded_per_machine_class():
     assert new["agents"]["test-class"] == {"bc": "x"}
     assert {k: v for k, v in new["agents"].items() if k != "test-class"} == recorded["agents"]
     assert new["datasets"] == {"d": "y"}
+    # datasets: shared once; a class whose bytes differ records its own, which only it must reproduce
+    base = {**recorded, "datasets": {"a": "1", "b": "2"}, "datasets_by_class": {"other": {"a": "0"}}}
+    mine = g.updated(base, {"machine_class": "mine", "agents": {}, "datasets": {"a": "1", "b": "3"},
+                            "versions": recorded["versions"]})
+    assert mine["datasets"] == {"a": "1", "b": "2"}
+    assert mine["datasets_by_class"] == {"other": {"a": "0"}, "mine": {"b": "3"}}
+    assert g.expected_datasets(mine, "mine") == {"a": "1", "b": "3"}
+    assert g.expected_datasets(mine, "other") == {"a": "0", "b": "2"}
+    assert g.expected_datasets(mine, "third") == {"a": "1", "b": "2"}
+    same = g.updated(mine, {"machine_class": "mine", "agents": {}, "datasets": {"a": "1", "b": "2"},
+                            "versions": recorded["versions"]})  # back to the shared bytes: no override
+    assert same["datasets_by_class"] == {"other": {"a": "0"}}

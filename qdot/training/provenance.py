@@ -42,11 +42,30 @@ def package_versions() -> dict:
     return out
 
 
+def cpu_class() -> str:
+    """The CPU class whose XLA numerics a run's bits belong to: the architecture and its widest vector
+    extension (``x86_64-avx512``, ``x86_64-avx2``, ...). XLA's CPU code differs between classes, so the
+    same program on the same data rounds differently, and the generated datasets whose rollouts call a
+    batched policy (the d4rl recipe's medium and expert) come out different too: two runs share their
+    bits (a resume, IQL's and Q-DOT's shared critic) only within one class. ``tests/golden.json``
+    records the golden hashes per class."""
+    flags = set()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(("flags", "Features")):
+                flags = set(line.split(":", 1)[1].split())
+                break
+    except OSError:
+        pass
+    ext = next((e for e in ("avx512f", "avx2", "avx", "sse4_2", "asimd", "sve") if e in flags), None)
+    return platform.machine() + (f"-{ext.removesuffix('f')}" if ext else "")
+
+
 def machine() -> dict:
     import jax
 
     return {"host": platform.node(), "processor": platform.processor() or platform.machine(),
-            "cpus": os.cpu_count(), "jax_backend": jax.default_backend(),
+            "cpu_class": cpu_class(), "cpus": os.cpu_count(), "jax_backend": jax.default_backend(),
             "devices": [str(d) for d in jax.devices()], "jax": jax.__version__,
             "packages": package_versions()}
 
