@@ -39,6 +39,12 @@ PY
   drop "$f.ckpt"
   paths+=("$f")
 done
+# the data pins (data_pins.py: which file each dataset's row trains on) go with the runs they pin
+if [ -e "$R/data_pins.json" ]; then
+  if ! git ls-files --error-unmatch "$R/data_pins.json" >/dev/null 2>&1 || ! git diff --quiet -- "$R/data_pins.json"; then
+    paths+=("$R/data_pins.json")
+  fi
+fi
 [ ${#paths[@]} -eq 0 ] && { echo "nothing new"; exit 0; }
 add=()
 for x in "${paths[@]}"; do [ -e "$x" ] && add+=("$x"); done

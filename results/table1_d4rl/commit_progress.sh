@@ -30,6 +30,12 @@ PY
   paths+=("$f" "$k")
   names+=("${f#$R/reference/}@$(tail -n 1 "$f" | python3 -c 'import json,sys; print(json.loads(sys.stdin.read()).get("step", 0))' 2>/dev/null)")
 done
+# the data pins (data_pins.py: which file each dataset's row trains on) go with the runs they pin
+if [ -e "$R/data_pins.json" ]; then
+  if ! git ls-files --error-unmatch "$R/data_pins.json" >/dev/null 2>&1 || ! git diff --quiet -- "$R/data_pins.json"; then
+    paths+=("$R/data_pins.json")
+  fi
+fi
 [ ${#paths[@]} -eq 0 ] && { echo "nothing in progress"; exit 0; }
 git add -f "${paths[@]}"
 if git diff --cached --quiet -- "${paths[@]}"; then echo "nothing new in progress"; exit 0; fi

@@ -40,11 +40,15 @@
 #           one at a time (24 runs, ~220 core-h here: CQL ~7 h qdot / ~9 h d3rlpy, DT ~10 / ~11 h per
 #           run; every piece resumes, so it can go on across sessions; a GPU's work)
 #
-# TABLE_ROOT: the folder of runs/, runs_1m/, alpha/ and reference/ (default: this one).
+# Each dataset's row stays on one file: a sweep trains only on the datasets data_pins.py allows here
+# (data_pins.json, committed with the runs: the d4rl recipe's medium and expert files differ between
+# CPU classes), and says which it skipped and why.
+#
+# TABLE_ROOT: the folder of runs/, runs_1m/, alpha/, reference/ and data_pins.json (default: this one).
 # CORES: comma-separated CPU ids, one pinned single-threaded process each (default 0,1). QDOT_SRC:
 # the source tree the runs use (a worktree checked out at a fixed commit, so that edits in progress
 # elsewhere never reach a run; default: this checkout). PY: the Python (default: this checkout's
-# .venv). SEEDS: comma-separated seeds replacing every selected part's own (default: 0,1,2, and 3,4
+# .venv; PINS_PY: the Python of data_pins.py, default PY). SEEDS: comma-separated seeds replacing every selected part's own (default: 0,1,2, and 3,4
 # for tier2), so that two cores can share one part's seeds. DRY: when set, each sweep is only parsed.
 set -u
 cd "$(dirname "$0")/../.."
@@ -52,6 +56,8 @@ ROOT=${TABLE_ROOT:-$PWD/results/table1_d4rl}
 CORES=${CORES:-0,1}
 SRC=${QDOT_SRC:-$PWD}
 PY=${PY:-$PWD/.venv/bin/python}
+PINS_PY=${PINS_PY:-$PY}
+HERE=$PWD/results/table1_d4rl
 PARTS=${PARTS:-tier1a tier1b tier2 advw tier3 tier4 alpha}
 PEER_PY=${PEER_PY:-$PWD/.venv-d3rlpy/bin/python}
 PEER_ALGOS=${PEER_ALGOS:-iql td3bc cql}
@@ -65,11 +71,28 @@ REST=halfcheetah-medium-d4rl-v5,halfcheetah-medium-replay-d4rl-v5,halfcheetah-me
 # evaluation; each part adds its --eval-interval (and CQL its --warmup-steps)
 TRAIN=(--ref-scale d4rl --eval-episodes 10)
 
+# pins DATASETS: the comma-separated datasets of DATASETS that may train here (data_pins.py: each
+# dataset's row stays on one file; the d4rl recipe's medium and expert files differ between CPU
+# classes); a refused one is named on stderr. A first use pins this machine's file (DRY: pins nothing).
+pins() {
+  (cd "$SRC" && PYTHONPATH="$SRC" taskset -c "${CORES%%,*}" "$PINS_PY" "$HERE/data_pins.py" filter "$1" \
+     --pins "$ROOT/data_pins.json" ${DRY:+--check-only})
+}
 # sweep SEEDS STEPS SWEEP_ARGS... [-- TRAIN_ARGS...]: SEEDS is the part's own seeds (the env var
-# SEEDS, when set, replaces it)
+# SEEDS, when set, replaces it); its --datasets are those pins allows (none: the sweep is skipped)
 sweep() {
   local seeds=${SEEDS:-$1} steps=$2
   shift 2
+  local a=("$@") i ok
+  for i in "${!a[@]}"; do
+    if [ "${a[$i]}" = --datasets ]; then
+      ok=$(pins "${a[$((i + 1))]}") || { FAILED=1; return; }
+      if [ -z "$ok" ]; then echo "run.sh: sweep of ${a[$((i + 1))]} skipped: no dataset may train here (data_pins.json)"; return; fi
+      a[$((i + 1))]=$ok
+      break
+    fi
+  done
+  set -- "${a[@]}"
   local args=(sweep --layout per_core --cores "$CORES" --seeds "$seeds" --steps "$steps" "$@")
   if [ -n "${DRY:-}" ]; then
     (cd "$SRC" && PYTHONPATH="$SRC" "$PY" -c '
@@ -88,8 +111,10 @@ print("parsed:", len(js), "runs,", done, "done, under", cfg.root, "; first: qdot
 # peer ALGO DATASET SEED: one d3rlpy run of 100k steps (continued from its checkpoint), unless its
 # file already ends at step 100000
 peer() {
-  local out="$ROOT/reference/$1-d3rlpy/$2-s$3.jsonl"
+  local out="$ROOT/reference/$1-d3rlpy/$2-s$3.jsonl" ok
   if [ -f "$out" ] && tail -n 1 "$out" | grep -q '"step": 100000[,}]'; then echo "peer: done $out"; return; fi
+  ok=$(pins "$2") || { FAILED=1; return; }
+  if [ -z "$ok" ]; then echo "peer: $2 skipped: its row's file is not this machine's (data_pins.json)"; return; fi
   local cmd=(taskset -c "${CORES%%,*}" "$PEER_PY" benchmarks/peers/d3rlpy_scores.py --algo "$1"
              --dataset "$DATA/$2.hdf5" --steps 100000 --seed "$3" --out "$out")
   if [ -n "${DRY:-}" ]; then echo "peer: ${cmd[*]}"; return; fi

@@ -331,8 +331,12 @@ def test_run_sh_parts_parse_refuse_and_peers_skip_complete_files(tmp_path):
     import sys
 
     sh = ROOT / "results" / "table1_d4rl" / "run.sh"
+    echo = tmp_path / "pins.sh"  # data_pins.py allowing every dataset (its own test is below)
+    echo.write_text('#!/bin/sh\necho "$3"\n')
+    echo.chmod(0o755)
     env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "TABLE_ROOT": str(tmp_path / "t"),
-           "QDOT_DATA_DIR": str(tmp_path / "data"), "PEER_PY": "/peer/python", "PY": sys.executable, "CORES": "1"}
+           "QDOT_DATA_DIR": str(tmp_path / "data"), "PEER_PY": "/peer/python", "PY": sys.executable, "CORES": "1",
+           "PINS_PY": str(echo)}
     bad = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "tier1a bogus"}, capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stdout == ""
     assert bad.stderr.strip().splitlines() == [
@@ -643,3 +647,80 @@ def test_shared_critic_compares_every_logged_step(S, tmp_path):
             f"IQL {HM} seed 1: **not identical** critic metrics") in md
     assert f"* runs/: 1 of 3 dataset-seed pairs log identical Q, V and critic and value losses at every logged step; " \
            f"they differ on {HM} s1, {HM} s2." in md and "runs_1m/: 0 of" not in md
+
+
+def _pins_module():
+    spec = importlib.util.spec_from_file_location("data_pins", ROOT / "results" / "table1_d4rl" / "data_pins.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.fast
+def test_data_pins_keep_each_row_on_one_file(tmp_path, monkeypatch, capsys):
+    """data_pins.py: a dataset pinned by hash runs only on that file; one pinned by CPU class (rows begun
+    before runs recorded their data's hash) only on that class, and its first use there pins the file's
+    hash; an unpinned one runs and is pinned to this machine's file; --check-only pins nothing."""
+    P = _pins_module()
+    from qdot.data.digest import content_sha256
+    from qdot.training.provenance import cpu_class
+
+    cls = cpu_class()
+    assert P.decide(None, cls, "a") is None and P.decide({}, cls, None) is None
+    assert P.decide({"sha256": "a" * 64}, "any", "a" * 64) is None  # a hash pin ignores the class
+    assert "sha256 bbbbbbbbbbbbbbbb... (made on x)" in P.decide({"sha256": "b" * 64, "cpu_class": "x"}, cls, "a" * 64)
+    assert "begun on an x86_64-avx2 machine's file" in P.decide({"cpu_class": "x86_64-avx2"}, "x86_64-avx512", "a")
+    assert P.decide({"cpu_class": cls}, cls, "a") is None
+    gen = tmp_path / "data" / "generated"
+    gen.mkdir(parents=True)
+    ids = {k: f"{k}-medium-d4rl-v5" for k in ("halfcheetah", "hopper", "walker2d")}
+    for i, ds in enumerate(ids.values()):
+        (gen / f"{ds}.hdf5").write_bytes(bytes([i]) * 100)
+    sha = {k: content_sha256(gen / f"{ds}.hdf5") for k, ds in ids.items()}
+    pins = tmp_path / "pins.json"
+    start = {ids["halfcheetah"]: {"sha256": "0" * 64, "cpu_class": "elsewhere"},  # another file: refused
+             ids["hopper"]: {"cpu_class": cls, "note": "kept"},                    # this class: pinned now
+             "hopper-medium-replay-d4rl-v5": {"cpu_class": "not-" + cls}}          # another class: refused
+    pins.write_text(json.dumps(start))
+    every = ",".join([*ids.values(), "hopper-medium-replay-d4rl-v5"])
+    args = ["filter", every, "--pins", str(pins), "--data-dir", str(tmp_path / "data")]
+    assert P.main([*args, "--check-only"]) == 0
+    out, err = capsys.readouterr()
+    assert out.strip() == f"{ids['hopper']},{ids['walker2d']}" and json.loads(pins.read_text()) == start
+    assert err.splitlines() == [
+        f"data_pins: {ids['halfcheetah']}: skipped: pinned to the file with sha256 0000000000000000... (made on "
+        f"elsewhere); this machine's ({cls}) has {sha['halfcheetah'][:16]}... (pins.json)",
+        f"data_pins: hopper-medium-replay-d4rl-v5: skipped: its row was begun on an not-{cls} machine's file, before "
+        f"runs recorded their data's hash; this machine is {cls} and makes other bytes (pins.json)"]
+    assert P.main(args) == 0
+    assert capsys.readouterr().out.strip() == f"{ids['hopper']},{ids['walker2d']}"
+    got = json.loads(pins.read_text())
+    assert got[ids["hopper"]] == {"cpu_class": cls, "note": "kept", "sha256": sha["hopper"]}
+    assert got[ids["walker2d"]] == {"sha256": sha["walker2d"], "cpu_class": cls}
+    assert got[ids["halfcheetah"]] == start[ids["halfcheetah"]]
+    # the walker2d file made again with other bytes (another machine's): refused from now on
+    (gen / f"{ids['walker2d']}.hdf5").write_bytes(b"other")
+    assert P.main(args) == 0
+    assert capsys.readouterr().out.strip() == ids["hopper"]
+    # run.sh trains only on what the pins allow and says what it skipped
+    import subprocess
+    import sys
+
+    fake_py = tmp_path / "py.sh"
+    fake_py.write_text('#!/bin/sh\nshift 2\necho "sweep $*"\n')
+    fake_py.chmod(0o755)
+    root = tmp_path / "t"
+    root.mkdir()
+    (root / "data_pins.json").write_text(json.dumps({HM: {"cpu_class": "not-" + cls}}))
+    (gen / "walker2d-medium-expert-d4rl-v5.hdf5").write_bytes(b"wme")
+    (gen / f"{WM}.hdf5").write_bytes(b"wm")
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "TABLE_ROOT": str(root), "QDOT_DATA_DIR": str(tmp_path / "data"),
+           "PY": str(fake_py), "PINS_PY": sys.executable, "CORES": "0"}
+    ran = subprocess.run(["bash", str(ROOT / "results" / "table1_d4rl" / "run.sh")], env=env | {"PARTS": "tier1a tier4"},
+                         capture_output=True, text=True)
+    assert ran.returncode == 0, ran.stderr
+    lines = ran.stdout.splitlines()
+    assert len(lines) == 2 and f"--datasets walker2d-medium-expert-d4rl-v5,{WM} " in lines[0]
+    assert lines[1] == f"run.sh: sweep of {HM} skipped: no dataset may train here (data_pins.json)"
+    assert f"data_pins: {HM}: skipped: its row was begun on an not-{cls} machine's file" in ran.stderr
+    assert set(json.loads((root / "data_pins.json").read_text())) == {HM, WM, "walker2d-medium-expert-d4rl-v5"}
