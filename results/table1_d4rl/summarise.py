@@ -550,6 +550,25 @@ def old_comparison(t: dict, old_root: Path, metric: str = "last3") -> dict:
     return {"metric": metric, "departure": DEPARTURE, "cells": cells, "counts": dict(counts)}
 
 
+def data_files(roots) -> dict:
+    """Per dataset, the files its finished runs trained on: each distinct (data.sha256, CPU class) with
+    its run count, from config.json (``data.sha256``) and final.json (``machine.cpu_class``); runs from
+    before either was recorded count under None. The d4rl recipe's medium and expert files differ
+    between CPU classes (docs/datasets.md), so a row should hold one file (data_pins.py); ``mixed``
+    lists the datasets whose runs recorded more than one hash."""
+    from qdot.experiments.runs import find_runs
+
+    files: dict = {}
+    for r in find_runs([p for p in roots if Path(p).exists()]):
+        key = ((r.config.get("data") or {}).get("sha256"), (r.final.get("machine") or {}).get("cpu_class"))
+        by = files.setdefault(r.dataset, {})
+        by[key] = by.get(key, 0) + 1
+    out = {d: [{"sha256": k[0], "cpu_class": k[1], "runs": n} for k, n in sorted(v.items(), key=lambda kv: (kv[0][0] is not None, kv[0][0] or "", kv[0][1] or ""))]
+           for d, v in sorted(files.items())}
+    mixed = sorted(d for d, v in out.items() if len({e["sha256"] for e in v if e["sha256"]}) > 1)
+    return {"datasets": out, "mixed": mixed}
+
+
 # ---------------------------------------------------------------- the summary and its rendering
 
 
@@ -573,7 +592,7 @@ def summary(root: Path = HERE, transport: bool = True, rliable: bool = True,
             "tier4": tier4(t, t1m), "alpha": alpha_summary(alpha),
             "transport": [base().transport_stats(d) for d in transport_runs(runs)] if transport else [],
             "trends": trends(runs), "shared_critic": shared_critic(runs, r1m), "schedule_pairs": schedule_pairs(runs, r1m),
-            "core_hours": core_hours(runs, r1m, alpha),
+            "core_hours": core_hours(runs, r1m, alpha), "data_files": data_files([runs, r1m, alpha]),
             "reference": ref, "reference_over_seeds": peer_over_seeds(ref, t),
             "old_table": old_comparison(t, old_root)}, t
 
@@ -762,6 +781,18 @@ def render_sections(s: dict) -> str:
     out += ["", "One pinned single-threaded process per core (run.sh): training time from the logged update "
                 "rates, evaluation time from final.json.", "", "### commits of the runs", ""]
     out += [f"* {k}/: {', '.join(c[:10] for c in v) or 'none yet'}" for k, v in s["commits"].items()]
+    df = s.get("data_files") or {"datasets": {}, "mixed": []}
+    if df["datasets"]:
+        out += ["", "### the data files of the runs", "",
+                "Each dataset's finished runs by the file they trained on (config.json `data.sha256`) and the CPU class "
+                "that computed them (final.json `machine.cpu_class`); the d4rl recipe's medium and expert files differ "
+                "between CPU classes, so each row is kept on one file (`data_pins.json`). Runs from before either was "
+                "recorded are *not recorded* (tier 1a's and tier 4's IQL seed 0: the x86_64-avx2 machine of 2026-12-17/18, "
+                "`data_pins.json`).", "", "| dataset | file (sha256) | CPU class | runs |", "|---|---|---|---:|"]
+        out += [f"| {d} | {e['sha256'][:16] + '…' if e['sha256'] else '*not recorded*'} | "
+                f"{e['cpu_class'] or '*not recorded*'} | {e['runs']} |" for d, v in df["datasets"].items() for e in v]
+        out += ["", ("**Rows on more than one file:** " + ", ".join(df["mixed"]) + ".") if df["mixed"]
+                else "No row holds runs on two recorded files."]
     out += ["", "Scoring: " + ("; ".join(s["scoring"]) or "no runs yet") + ".", ""]
     ot = s.get("old_table") or {}
     if ot.get("cells"):

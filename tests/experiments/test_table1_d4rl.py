@@ -724,3 +724,35 @@ def test_data_pins_keep_each_row_on_one_file(tmp_path, monkeypatch, capsys):
     assert lines[1] == f"run.sh: sweep of {HM} skipped: no dataset may train here (data_pins.json)"
     assert f"data_pins: {HM}: skipped: its row was begun on an not-{cls} machine's file" in ran.stderr
     assert set(json.loads((root / "data_pins.json").read_text())) == {HM, WM, "walker2d-medium-expert-d4rl-v5"}
+
+
+@pytest.mark.fast
+def test_data_files_name_each_rows_files_and_flag_a_mixed_row(S, tmp_path):
+    """data_files: per dataset, the finished runs by (data.sha256, CPU class), runs from before either was
+    recorded under None; a dataset whose runs recorded two hashes is 'mixed', and the table says so."""
+    runs = tmp_path / "runs"
+
+    def stamp(d, sha, cls):
+        c = json.loads((d / "config.json").read_text())
+        c["data"]["sha256"] = sha
+        (d / "config.json").write_text(json.dumps(c))
+        f = json.loads((d / "final.json").read_text())
+        f["machine"] = {"cpu_class": cls}
+        (d / "final.json").write_text(json.dumps(f))
+
+    _run(runs, "iql", HM, 0, [1.0])  # before hashes were recorded
+    stamp(_run(runs, "qdot", HM, 0, [1.0]), "a" * 64, "x86_64-avx2")
+    stamp(_run(runs, "qdot", HM, 1, [1.0]), "a" * 64, "x86_64-avx2")
+    stamp(_run(runs, "bc", WM, 0, [1.0]), "a" * 64, "x86_64-avx2")
+    stamp(_run(runs, "bc", WM, 1, [1.0]), "b" * 64, "x86_64-avx512")
+    got = S.data_files([runs, tmp_path / "nowhere"])
+    assert got["datasets"][HM] == [{"sha256": None, "cpu_class": None, "runs": 1},
+                                   {"sha256": "a" * 64, "cpu_class": "x86_64-avx2", "runs": 2}]
+    assert [e["runs"] for e in got["datasets"][WM]] == [1, 1] and got["mixed"] == [WM]
+    md = S.render_sections({**_empty_sections(S), "data_files": got})
+    assert f"| {HM} | *not recorded* | *not recorded* | 1 |" in md
+    assert f"| {HM} | {'a' * 16}… | x86_64-avx2 | 2 |" in md
+    assert f"**Rows on more than one file:** {WM}." in md
+    one = S.data_files([runs])
+    one["mixed"] = []
+    assert "No row holds runs on two recorded files." in S.render_sections({**_empty_sections(S), "data_files": one})
