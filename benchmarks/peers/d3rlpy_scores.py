@@ -135,6 +135,8 @@ checkpoints and exits, so that a long run (CQL, DT: hours per 100k steps on a CP
 pieces that each fit a session.
 """
 
+from __future__ import annotations
+
 import argparse
 import contextlib
 import io
@@ -145,12 +147,23 @@ import sys
 import time
 from pathlib import Path
 
-with contextlib.redirect_stderr(io.StringIO()):  # d3rlpy imports the old gym, which prints a banner
-    import d3rlpy
-import gymnasium as gym
-import h5py
-import numpy as np
-import torch
+d3rlpy = gym = h5py = np = torch = None  # imported by _import_heavy, once the arguments are checked
+
+
+def _import_heavy() -> None:
+    """Import d3rlpy, Gymnasium, h5py, NumPy and torch (seconds): after the command line is checked, so
+    that a refused argument answers at once."""
+    global d3rlpy, gym, h5py, np, torch
+    if d3rlpy is not None:
+        return
+    with contextlib.redirect_stderr(io.StringIO()):  # d3rlpy imports the old gym, which prints a banner
+        import d3rlpy as _d3rlpy
+    import gymnasium as _gym
+    import h5py as _h5py
+    import numpy as _np
+    import torch as _torch
+
+    d3rlpy, gym, h5py, np, torch = _d3rlpy, _gym, _h5py, _np, _torch
 
 #: D4RL's reference returns (d4rl/infos.py), as qdot.data.registry.D4RL_REF.
 D4RL_REF = {"hopper": (-20.272305, 3234.3), "halfcheetah": (-280.178953, 12135.0),
@@ -177,6 +190,7 @@ BATCH_SIZES = {"td3bc": 256, "iql": 256, "cql": CQL_SETTINGS["batch_size"], "dt"
 
 def make_algo(name: str, steps: int, batch_size: int = None, device: str = "cpu:0"):
     """The d3rlpy algorithm of ``name`` with the settings above; ``batch_size`` overrides the default."""
+    _import_heavy()
     batch = batch_size or BATCH_SIZES[name]
     if name == "td3bc":
         return d3rlpy.algos.TD3PlusBCConfig(
@@ -382,6 +396,7 @@ def main(argv=None):
                f"in 1..{a.steps}")
     if not a.dataset.expanduser().is_file():
         refuse(f"--dataset {a.dataset}: no such file")
+    _import_heavy()
     torch.set_num_threads(1)
     d3rlpy.seed(a.seed)
     with h5py.File(a.dataset.expanduser(), "r") as f:

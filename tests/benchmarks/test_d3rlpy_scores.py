@@ -50,27 +50,39 @@ def evals(path):
     return [{k: v for k, v in json.loads(ln).items() if k != "eval_s"} for ln in path.read_text().splitlines()[1:]]
 
 
-def params(ckpt):
-    """The checkpoint's modules (optimisers included) as flat name -> array."""
+def params(*ckpts):
+    """Each checkpoint's modules (optimisers included) as flat name -> array, with its (step, grad_step):
+    one peer process for all of them (importing torch takes seconds)."""
     code = ("import io, sys, torch, numpy as np\n"
-            "s = torch.load(sys.argv[1], weights_only=False)\n"
-            "m = torch.load(io.BytesIO(s['model']), weights_only=False)\n"
             "out = {}\n"
             "def walk(p, v):\n"
             "    if isinstance(v, torch.Tensor): out[p] = v.detach().cpu().numpy()\n"
             "    elif isinstance(v, dict): [walk(f'{p}/{k}', w) for k, w in v.items()]\n"
             "    elif isinstance(v, (list, tuple)): [walk(f'{p}/{i}', w) for i, w in enumerate(v)]\n"
-            "buf = io.BytesIO(); walk('', m); np.savez(buf, **out); sys.stdout.buffer.write(buf.getvalue())\n"
-            "print(s['step'], s['grad_step'], file=sys.stderr)")
-    p = subprocess.run([str(PEER_PY), "-c", code, str(ckpt)], capture_output=True)
+            "for i, path in enumerate(sys.argv[1:]):\n"
+            "    s = torch.load(path, weights_only=False)\n"
+            "    walk(f'{i}:', torch.load(io.BytesIO(s['model']), weights_only=False))\n"
+            "    print(s['step'], s['grad_step'], file=sys.stderr)\n"
+            "buf = io.BytesIO(); np.savez(buf, **out); sys.stdout.buffer.write(buf.getvalue())\n")
+    p = subprocess.run([str(PEER_PY), "-c", code, *map(str, ckpts)], capture_output=True)
     assert p.returncode == 0, p.stderr.decode()
-    return dict(np.load(io.BytesIO(p.stdout))), p.stderr.decode().split()[-2:]
+    arrays = dict(np.load(io.BytesIO(p.stdout)))
+    steps = [ln.split() for ln in p.stderr.decode().splitlines() if ln.strip()][-len(ckpts):]
+    return [({k.split(":", 1)[1]: v for k, v in arrays.items() if k.startswith(f"{i}:")}, steps[i])
+            for i in range(len(ckpts))]
 
 
 # td3bc steps its actor every second update (the gradient-step counter), iql decays its actor's rate
-# (a scheduler's state), cql samples from torch's generator, dt samples windows and warms up its rate
-@pytest.mark.parametrize("algo", ["td3bc", "iql", "cql", "dt"])
+# (a scheduler's state); cql (samples from torch's generator) and dt (samples windows and warms up its
+# rate) are test_d3rlpy_scores_resume.py's, so that pytest-xdist's two workers share the peer's runs
+@pytest.mark.parametrize("algo", ["td3bc", "iql"])
 def test_resume_is_bit_identical(algo, hdf5, tmp_path):
+    check_resume(algo, hdf5, tmp_path)
+
+
+def check_resume(algo, hdf5, tmp_path):
+    """A run stopped at step 10 and continued equals an uninterrupted one: evaluation lines, parameters
+    (optimisers included) and the header, which gains the continuation's provenance."""
     common = ["--algo", algo, "--dataset", hdf5, "--steps", 30, "--eval-interval", 10, "--episodes", 1, "--seed", 3]
     whole, split = tmp_path / "whole.jsonl", tmp_path / "split.jsonl"
     r = run(*common, "--out", whole)
@@ -90,8 +102,7 @@ def test_resume_is_bit_identical(algo, hdf5, tmp_path):
             assert "critic_loss" in e["train_metrics"] and not any(k.startswith("time_") for k in e["train_metrics"])
     if algo != "dt":
         assert len({e["q_data"] for e in evals(whole)}) == 3  # the critic moves between evaluations
-    pw, (step_w, grad_w) = params(Path(str(whole) + ".ckpt"))
-    ps, (step_s, grad_s) = params(Path(str(split) + ".ckpt"))
+    (pw, (step_w, grad_w)), (ps, (step_s, grad_s)) = params(Path(str(whole) + ".ckpt"), Path(str(split) + ".ckpt"))
     assert (step_w, grad_w) == (step_s, grad_s) == ("30", "30")
     assert pw.keys() == ps.keys() and len(pw) > 4
     for k in pw:
