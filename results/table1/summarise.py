@@ -119,12 +119,17 @@ def render(t: dict, fmt: str) -> str:
 def core_seconds(run) -> float:
     """Wall seconds of one single-threaded run: training from its logged rates (one line per compiled
     call of ``steps_per_call`` updates; complete across resumes), evaluation from ``final.json``,
-    scaled up by the share of training done in the last session when the run was resumed."""
+    scaled up by the share of training done in the last session when the run was resumed. A call
+    logged at under a tenth of the run's median rate was paused (``kill -STOP`` while the test suite
+    ran), not computing: it counts at the median rate."""
     rows = [json.loads(x) for x in (Path(run.path) / "metrics.jsonl").read_text().splitlines() if x.strip()]
+    rates = sorted(m["updates_per_s"] for m in rows if m.get("updates_per_s"))
+    median = rates[len(rates) // 2] if rates else 0.0
     train, prev = 0.0, 0
     for m in rows:
         if m.get("updates_per_s"):
-            train += (m["step"] - prev) / m["updates_per_s"]
+            rate = m["updates_per_s"]
+            train += (m["step"] - prev) / (rate if rate >= median / 10 else median)
         prev = m["step"]
     f = run.final
     last = f.get("train_s_this_session") or train

@@ -756,3 +756,21 @@ def test_data_files_name_each_rows_files_and_flag_a_mixed_row(S, tmp_path):
     one = S.data_files([runs])
     one["mixed"] = []
     assert "No row holds runs on two recorded files." in S.render_sections({**_empty_sections(S), "data_files": one})
+
+
+@pytest.mark.fast
+def test_core_seconds_count_a_paused_call_at_the_runs_median_rate(S, tmp_path):
+    """core_seconds: training time is the sum of each logged call's steps over its rate; a call logged
+    at under a tenth of the run's median rate was paused (kill -STOP), and counts at the median."""
+    d = _run(tmp_path / "runs", "bc", HM, 0, [1.0], eval_s=0.0)
+    rows = [(25_000, 100.0), (50_000, 200.0), (75_000, 1.0), (100_000, 250.0)]  # the third call was paused
+    (d / "metrics.jsonl").write_text("".join(json.dumps({"step": k, "updates_per_s": r}) + "\n" for k, r in rows))
+    f = json.loads((d / "final.json").read_text())
+    f["train_s_this_session"] = None
+    (d / "final.json").write_text(json.dumps(f))
+    run = S.base().finished(tmp_path / "runs")[0]
+    # median of (1, 100, 200, 250) by the upper middle: 200; 1 < 200 / 10: 25k / 200 = 125 s, not 25,000
+    assert S.base().core_seconds(run) == pytest.approx(25_000 / 100 + 25_000 / 200 + 25_000 / 200 + 25_000 / 250)
+    rows[2] = (75_000, 25.0)  # a tenth or more of the median: a slow call, counted as logged
+    (d / "metrics.jsonl").write_text("".join(json.dumps({"step": k, "updates_per_s": r}) + "\n" for k, r in rows))
+    assert S.base().core_seconds(run) == pytest.approx(25_000 / 100 + 25_000 / 200 + 25_000 / 25 + 25_000 / 250)
