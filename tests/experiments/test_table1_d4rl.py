@@ -774,3 +774,28 @@ def test_core_seconds_count_a_paused_call_at_the_runs_median_rate(S, tmp_path):
     rows[2] = (75_000, 25.0)  # a tenth or more of the median: a slow call, counted as logged
     (d / "metrics.jsonl").write_text("".join(json.dumps({"step": k, "updates_per_s": r}) + "\n" for k, r in rows))
     assert S.base().core_seconds(run) == pytest.approx(25_000 / 100 + 25_000 / 200 + 25_000 / 25 + 25_000 / 250)
+
+
+@pytest.mark.fast
+def test_run_sh_is_read_whole_before_it_runs(tmp_path):
+    """run.sh is one brace group: a sweep that rewrites the script's file in place while it runs (an
+    edit during a days-long sweep) changes nothing in the running script, which ends as written."""
+    import shutil
+    import subprocess
+
+    here = tmp_path / "repo" / "results" / "table1_d4rl"
+    here.mkdir(parents=True)
+    sh = here / "run.sh"
+    shutil.copy(ROOT / "results" / "table1_d4rl" / "run.sh", sh)
+    fake_py = tmp_path / "py.sh"  # the sweep: rewrites run.sh in place (same inode), then reports
+    fake_py.write_text(f'#!/bin/sh\npython3 -c "open(\'{sh}\', \'w\').write(\'echo CORRUPTED\\\\n\' * 5000)"\n'
+                       'echo "sweep ran"\n')
+    fake_py.chmod(0o755)
+    echo = tmp_path / "pins.sh"
+    echo.write_text('#!/bin/sh\necho "$3"\n')
+    echo.chmod(0o755)
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "PY": str(fake_py), "PINS_PY": str(echo), "CORES": "0",
+           "PARTS": "tier4"}
+    out = subprocess.run(["bash", str(sh)], env=env, capture_output=True, text=True)
+    assert sh.read_text().startswith("echo CORRUPTED")  # the file did change under it
+    assert out.returncode == 0 and out.stdout == "sweep ran\n" and "CORRUPTED" not in out.stdout + out.stderr
