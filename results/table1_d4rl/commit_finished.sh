@@ -31,11 +31,7 @@ for f in $(find $R/reference -name '*.jsonl' 2>/dev/null | sort); do
   # taken up again once it has grown)
   git ls-files --error-unmatch "$f" >/dev/null 2>&1 && git diff --quiet -- "$f" \
     && ! git ls-files --error-unmatch "$f.ckpt" >/dev/null 2>&1 && continue
-  python3 - "$f" <<'PY' || continue
-import json, sys
-rows = [json.loads(x) for x in open(sys.argv[1]) if x.strip()]
-sys.exit(0 if len(rows) > 1 and rows[-1].get("step") == rows[0].get("steps") else 1)
-PY
+  python3 "$R/peer_complete.py" "$f" || continue
   drop "$f.ckpt"
   paths+=("$f")
 done

@@ -22,11 +22,7 @@ done
 for k in $(find $R/reference -name '*.jsonl.ckpt' 2>/dev/null | sort); do
   f=${k%.ckpt}
   [ -f "$f" ] || continue
-  python3 - "$f" <<'PY' && continue  # complete: left to commit_finished.sh
-import json, sys
-rows = [json.loads(x) for x in open(sys.argv[1]) if x.strip()]
-sys.exit(0 if len(rows) > 1 and rows[-1].get("step") == rows[0].get("steps") else 1)
-PY
+  python3 "$R/peer_complete.py" "$f" && continue  # complete: left to commit_finished.sh
   paths+=("$f" "$k")
   names+=("${f#$R/reference/}@$(tail -n 1 "$f" | python3 -c 'import json,sys; print(json.loads(sys.stdin.read()).get("step", 0))' 2>/dev/null)")
 done

@@ -515,7 +515,8 @@ def test_commit_finished_commits_finished_runs_and_complete_peers(tmp_path):
     repo = tmp_path / "repo"
     R = repo / "results" / "table1_d4rl"
     R.mkdir(parents=True)
-    shutil.copy(ROOT / "results" / "table1_d4rl" / "commit_finished.sh", R)
+    for f in ("commit_finished.sh", "peer_complete.py"):
+        shutil.copy(ROOT / "results" / "table1_d4rl" / f, R)
     import sys
 
     env = {"PATH": f"{Path(sys.executable).parent}:/usr/bin:/bin", "HOME": str(tmp_path), "GIT_AUTHOR_NAME": "t",
@@ -570,7 +571,7 @@ def test_commit_progress_commits_unfinished_runs_for_a_fresh_checkout(tmp_path):
     repo = tmp_path / "repo"
     R = repo / "results" / "table1_d4rl"
     R.mkdir(parents=True)
-    for f in ("commit_finished.sh", "commit_progress.sh"):
+    for f in ("commit_finished.sh", "commit_progress.sh", "peer_complete.py"):
         shutil.copy(ROOT / "results" / "table1_d4rl" / f, R)
     env = {"PATH": f"{Path(sys.executable).parent}:/usr/bin:/bin", "HOME": str(tmp_path), "GIT_AUTHOR_NAME": "t",
            "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"}
