@@ -49,7 +49,8 @@
 # the source tree the runs use (a worktree checked out at a fixed commit, so that edits in progress
 # elsewhere never reach a run; default: this checkout). PY: the Python (default: this checkout's
 # .venv; PINS_PY: the Python of data_pins.py, default PY). SEEDS: comma-separated seeds replacing every selected part's own (default: 0,1,2, and 3,4
-# for tier2), so that two cores can share one part's seeds. DRY: when set, each sweep is only parsed.
+# for tier2), so that two cores can share one part's seeds. ONLY_DATASETS: comma-separated
+# datasets; when set, every sweep trains only those of its datasets (e.g. tier2 on tier 1a's rows alone). DRY: when set, each sweep is only parsed.
 # The whole script is one brace group, which bash reads to its end before running any of it: a
 # running run.sh (they run for days) is then not upset when its file is edited or replaced.
 {
@@ -86,9 +87,15 @@ pins() {
 sweep() {
   local seeds=${SEEDS:-$1} steps=$2
   shift 2
-  local a=("$@") i ok
+  local a=("$@") i ok d
   for i in "${!a[@]}"; do
     if [ "${a[$i]}" = --datasets ]; then
+      if [ -n "${ONLY_DATASETS:-}" ]; then
+        ok=
+        for d in ${a[$((i + 1))]//,/ }; do case ",$ONLY_DATASETS," in *",$d,"*) ok=${ok:+$ok,}$d ;; esac; done
+        if [ -z "$ok" ]; then echo "run.sh: sweep of ${a[$((i + 1))]} skipped: not in ONLY_DATASETS"; return; fi
+        a[$((i + 1))]=$ok
+      fi
       ok=$(pins "${a[$((i + 1))]}") || { FAILED=1; return; }
       if [ -z "$ok" ]; then echo "run.sh: sweep of ${a[$((i + 1))]} skipped: no dataset may train here (data_pins.json)"; return; fi
       a[$((i + 1))]=$ok

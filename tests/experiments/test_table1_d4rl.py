@@ -415,6 +415,15 @@ def test_run_sh_parts_parse_refuse_and_peers_skip_complete_files(tmp_path):
     assert [(arg(w, "--algos"), arg(w, "--datasets"), arg(w, "--seeds")) for w in calls] == (
         [("bc,pbc,td3bc,iql,qdot", f"{d}-d4rl-v5", "0,1,2") for d in rest]
         + [("iql,qdot", f"{d}-d4rl-v5", "3,4") for d in nine] + [("advw", f"{d}-d4rl-v5", "0,1,2") for d in nine])
+    # ONLY_DATASETS keeps every sweep to those of its datasets (in the part's order), and names the others
+    only = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "tier2 tier1a", "DRY": "1", "PY": str(fake_py),
+                                                          "ONLY_DATASETS": f"{WM},{HM}"},
+                          capture_output=True, text=True)
+    assert only.returncode == 0, only.stderr
+    swept = [ln.split() for ln in only.stdout.splitlines() if ln.startswith("sweep")]
+    assert [(arg(w, "--algos"), arg(w, "--datasets")) for w in swept] == [
+        ("iql,qdot", HM), ("iql,qdot", WM), ("bc,pbc,td3bc,iql,qdot", f"{WM},{HM}")]
+    assert sum("skipped: not in ONLY_DATASETS" in ln for ln in only.stdout.splitlines()) == 7
     tier = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "tier4", "DRY": "1"}, capture_output=True, text=True)
     assert tier.returncode == 0, tier.stderr
     assert tier.stdout.startswith(f"parsed: 6 runs, 0 done, under {tmp_path}/t/runs_1m")
