@@ -50,7 +50,8 @@
 # elsewhere never reach a run; default: this checkout). PY: the Python (default: this checkout's
 # .venv; PINS_PY: the Python of data_pins.py, default PY). SEEDS: comma-separated seeds replacing every selected part's own (default: 0,1,2, and 3,4
 # for tier2), so that two cores can share one part's seeds. ONLY_DATASETS: comma-separated
-# datasets; when set, every sweep trains only those of its datasets (e.g. tier2 on tier 1a's rows alone). DRY: when set, each sweep is only parsed.
+# datasets; when set, every sweep trains only those of its datasets (e.g. tier2 on tier 1a's rows
+# alone; the peers take PEER_DATASETS instead). DRY: when set, each sweep is only parsed.
 # The whole script is one brace group, which bash reads to its end before running any of it: a
 # running run.sh (they run for days) is then not upset when its file is edited or replaced.
 {
