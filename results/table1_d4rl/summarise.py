@@ -245,6 +245,35 @@ def ranking(t: dict) -> dict:
     return out
 
 
+def common_rows(t: dict) -> dict:
+    """Per metric, the like-for-like comparison while the table is incomplete: the rows on which every
+    column run so far (at least SEEDS seeds on some row) has at least SEEDS seeds; each column's total
+    on them and the paper's on the same rows, the order of both, and Q-DOT − X for every other column X
+    paired by dataset and seed (the seeds both have; stratified bootstrap CI, sign-flip p, verdict).
+    A column's total there averages all its seeds (IQL and Q-DOT have 5 on tier 2's rows), its pairs
+    only the seeds both columns have, so a pair's sum can differ from the difference of two totals."""
+    out = {}
+    for m, _ in METRICS:
+        cols = [a for a in ALGO_ORDER if any(cell_seeds(t, d, a, m) >= SEEDS for d in DATASETS)]
+        rows = [d for d in DATASETS if cols and all(cell_seeds(t, d, a, m) >= SEEDS for a in cols)]
+        if not rows or "qdot" not in cols:
+            out[m] = {"datasets": rows, "columns": cols, "totals": {}, "order": [], "qdot_rank": None}
+            continue
+        tot = {a: float(sum(np.mean(t["cells"][(d, a)][m]) for d in rows)) for a in cols}
+        paper = {a: round(sum(PAPER[a][DATASETS.index(d)] for d in rows), 1) for a in cols}
+        order, paper_order = (sorted(cols, key=x.get, reverse=True) for x in (tot, paper))
+        vs = {}
+        for b in cols:
+            if b != "qdot":
+                strata = [[p[m] for p in paired_diffs(t, d, "qdot", b).values()] for d in rows]
+                vs[b] = _paired(strata) | {"pairs": sum(map(len, strata))}
+                vs[b]["verdict"] = verdict(vs[b]["ci"], "Q-DOT", ALGO_NAMES[b], p=vs[b]["sign_flip"]["p"])
+        out[m] = {"datasets": rows, "columns": cols, "totals": tot, "order": order,
+                  "qdot_rank": order.index("qdot") + 1, "paper_totals": paper, "paper_order": paper_order,
+                  "paper_qdot_rank": paper_order.index("qdot") + 1, "qdot_minus": vs}
+    return out
+
+
 def rliable_summary(runs_root: Path, reps: int = RLIABLE_REPS, seed: int = RLIABLE_SEED) -> dict | None:
     """qdot.experiments.stats on the columns with finished runs on every dataset Q-DOT has runs on
     (those datasets only), with verdicts for P(Q-DOT > X); None without a Q-DOT run."""
@@ -586,7 +615,7 @@ def summary(root: Path = HERE, transport: bool = True, rliable: bool = True,
     ref = reference_comparison(root / "reference", t)
     return {"steps": STEPS, "datasets": DATASETS, "scoring": scoring, "commits": commits,
             "cells": {f"{d}|{a}": {m: base().spread(v) for m, v in c.items()} for (d, a), c in t["cells"].items()},
-            "ranking": ranking(t), "paper_locomotion_total": {a: round(sum(v), 1) for a, v in PAPER.items()},
+            "ranking": ranking(t), "common_rows": common_rows(t), "paper_locomotion_total": {a: round(sum(v), 1) for a, v in PAPER.items()},
             "qdot_minus_iql": qdot_minus_iql(t),
             "rliable": rliable_summary(runs) if rliable else None,
             "tier4": tier4(t, t1m), "alpha": alpha_summary(alpha),
@@ -695,6 +724,27 @@ def render_sections(s: dict) -> str:
         out += [f"| {ALGO_NAMES[a]} | {v['rows']} | {v['ours']:.1f} | {v['paper']:.1f} | {_f(v['ours_minus_paper'], True)} |"
                 for a, v in rk["distance_from_paper"].items()]
         out.append("")
+    for m, title in METRICS:
+        c = s["common_rows"][m]
+        if c["qdot_rank"] is None:
+            continue
+        out += [f"### every column on the same rows ({title})", "",
+                f"The {len(c['datasets'])} rows on which every column run so far has {SEEDS} seeds or more: "
+                + ", ".join(c["datasets"]) + f". Q-DOT ranks {c['qdot_rank']} of {len(c['columns'])} by its total on "
+                f"them (in the paper {c['paper_qdot_rank']} of the same columns on the same rows). A partial table: "
+                "the order of point totals is no claim; the paired differences below are.", "",
+                "| column | total here | paper on the same rows | ours − paper | Q-DOT − column [95% CI] | p | pairs | |",
+                "|---|---|---|---|---|---|---|---|"]
+        for a in c["order"]:
+            row = f"| {ALGO_NAMES[a]} | {c['totals'][a]:.1f} | {c['paper_totals'][a]:.1f} | " \
+                  f"{_f(c['totals'][a] - c['paper_totals'][a], True)} | "
+            v = c["qdot_minus"].get(a)
+            row += (f"{_f(v['diff'], True)} {_ci(v['ci'])} | {_p(v['sign_flip'])} | {v['pairs']} | {v['verdict']} |"
+                    if v else "– | – | – | |")
+            out.append(row)
+        out += ["", "Q-DOT − column: per row the mean of the per-seed differences over the seeds both have, "
+                "summed over the rows; CI and p as in the Q-DOT − IQL table. A total averages all of a column's "
+                "seeds, so where Q-DOT and IQL have 5 the pair's sum differs from the difference of the totals.", ""]
     rl = s.get("rliable")
     if rl and "skipped" not in rl:
         fmt = lambda c: f"{c['point']:.3f} [{c['ci_low']:.3f}, {c['ci_high']:.3f}]"  # noqa: E731

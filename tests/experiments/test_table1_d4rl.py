@@ -108,6 +108,38 @@ def test_totals_take_five_seeds_but_not_two(S):
     assert rk["distance_from_paper"]["iql"]["rows"] == 8
 
 
+@pytest.mark.fast
+def test_common_rows_rank_and_pair_on_the_rows_every_column_has(S):
+    """The interim like-for-like comparison: rows where every column run has 3 seeds; totals over all of
+    a column's seeds, Q-DOT − X over the seeds both have (BC's pairs use seeds 0–2 only)."""
+    wme = "walker2d-medium-expert-d4rl-v5"
+    vals = {(HM, "qdot"): [10.0, 20.0, 30.0, 40.0, 50.0], (WM, "qdot"): [5.0, 5.0, 5.0],
+            (HM, "iql"): [12.0, 18.0, 30.0, 38.0, 52.0], (WM, "iql"): [5.0, 4.0, 3.0],
+            (HM, "bc"): [4.0, 4.0, 4.0], (WM, "bc"): [6.0, 6.0, 6.0], (wme, "bc"): [1.0, 1.0, 1.0]}
+
+    def table(v):
+        return {"cells": {k: {"final": x, "last3": x} for k, x in v.items()},
+                "seeds": {k: list(range(len(x))) for k, x in v.items()}}
+
+    c = S.common_rows(table(vals))["final"]
+    assert c["datasets"] == [HM, WM]  # walker2d-medium-expert: Q-DOT has no runs there
+    assert c["totals"] == {"bc": pytest.approx(10.0), "iql": pytest.approx(34.0), "qdot": pytest.approx(35.0)}
+    assert c["order"] == ["qdot", "iql", "bc"] and c["qdot_rank"] == 1
+    i, w = S.DATASETS.index(HM), S.DATASETS.index(WM)
+    assert c["paper_totals"]["qdot"] == pytest.approx(round(S.PAPER["qdot"][i] + S.PAPER["qdot"][w], 1))
+    # Q-DOT − IQL: hopper-medium (-2, 2, 0, 2, -2) mean 0, walker2d-medium (0, 1, 2) mean 1
+    assert c["qdot_minus"]["iql"]["diff"] == pytest.approx(1.0) and c["qdot_minus"]["iql"]["pairs"] == 8
+    # Q-DOT − BC on seeds 0–2: hopper-medium (6, 16, 26) mean 16, walker2d-medium (-1, -1, -1): 15
+    assert c["qdot_minus"]["bc"]["diff"] == pytest.approx(15.0) and c["qdot_minus"]["bc"]["pairs"] == 6
+    assert "qdot" not in c["qdot_minus"]
+    # a column short of seeds on hopper-medium takes that row out for every column
+    c2 = S.common_rows(table(vals | {(HM, "pbc"): [1.0, 1.0], (WM, "pbc"): [2.0, 2.0, 2.0]}))["final"]
+    assert c2["datasets"] == [WM] and c2["order"] == ["bc", "qdot", "iql", "pbc"] and c2["qdot_rank"] == 2
+    assert c2["qdot_minus"]["pbc"]["diff"] == pytest.approx(3.0)
+    # no Q-DOT runs at all: no rank
+    assert S.common_rows(table({k: v for k, v in vals.items() if k[1] != "qdot"}))["final"]["qdot_rank"] is None
+
+
 # ---------------------------------------------------------------- the table from fake runs
 
 #: Q-DOT and IQL finals per dataset (3 seeds): hopper-medium differences (10, 2, -1), walker2d-medium
@@ -187,6 +219,13 @@ def test_table_pairs_totals_rank_and_text(S, tmp_path):
     assert "not separable" in pair(HM) and "Q-DOT > IQL" not in pair(HM).split("|")[5]
     assert pair(WM).split("|")[5].strip() == "not separable" and "+5.0 [" in pair(WM)
     assert any(x.startswith("Q-DOT ranks 2 of 3 columns") for x in md)
+    # the same rows for every column: BC's missing seed takes walker2d-medium-expert out
+    c = s["common_rows"]["final"]
+    assert c["datasets"] == [d for d in S.DATASETS if d != "walker2d-medium-expert-d4rl-v5"]
+    assert c["totals"]["bc"] == pytest.approx(40.0) and c["totals"]["td3bc"] == pytest.approx(248.0)
+    assert c["qdot_minus"]["bc"]["pairs"] == 24 and c["qdot_minus"]["bc"]["verdict"] == "Q-DOT > BC"
+    assert any(x.startswith("### every column on the same rows (final") for x in md)
+    assert next(x for x in md if x.startswith("| BC | 40.0 |")).endswith("| 24 | Q-DOT > BC |")
     tex = (tmp_path / "table.tex").read_text()
     assert "\\textbf{279.0}" in tex and "paper: hopper-medium-v2" in tex
 
