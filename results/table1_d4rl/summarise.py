@@ -177,10 +177,10 @@ def paired_diffs(t: dict, d: str, a: str = "qdot", b: str = "iql") -> dict:
     return {s: {m: by[a][s][m] - by[b][s][m] for m, _ in METRICS} for s in sorted(set(by[a]) & set(by[b]))}
 
 
-def _paired(strata: list) -> dict:
+def _paired(strata: list, a: str = "Q-DOT", b: str = "IQL") -> dict:
     ci, sf = bootstrap_ci(strata), sign_flip_p(strata)
     return {"diff": float(sum(np.mean(x) for x in strata)), "ci": ci, "sign_flip": sf,
-            "verdict": verdict(ci, p=sf["p"])}
+            "verdict": verdict(ci, a, b, p=sf["p"])}
 
 
 def qdot_minus_iql(t: dict, datasets=DATASETS, paper: bool = True) -> dict:
@@ -222,6 +222,11 @@ def totals(t: dict, metric: str, group=DATASETS) -> dict:
             if all(cell_seeds(t, d, a, metric) >= SEEDS for d in group)}
 
 
+def paper_total(a: str, rows) -> float:
+    """The paper's total of column ``a`` over the datasets ``rows``."""
+    return float(sum(PAPER[a][DATASETS.index(d)] for d in rows))
+
+
 def ranking(t: dict) -> dict:
     """Per metric: the locomotion totals, Q-DOT's rank among the columns that have one (and the
     paper's rank of Q-DOT among the same columns), and per column the distance from the paper's
@@ -236,7 +241,7 @@ def ranking(t: dict) -> dict:
             rows = [d for d in DATASETS if cell_seeds(t, d, a, m) >= SEEDS]
             if rows:
                 ours = float(sum(np.mean(t["cells"][(d, a)][m]) for d in rows))
-                theirs = float(sum(PAPER[a][DATASETS.index(d)] for d in rows))
+                theirs = paper_total(a, rows)
                 dist[a] = {"rows": len(rows), "ours": ours, "paper": round(theirs, 1), "ours_minus_paper": ours - theirs}
         out[m] = {"locomotion_total": tot, "order": order,
                   "qdot_rank": order.index("qdot") + 1 if "qdot" in tot else None, "columns_ranked": len(order),
@@ -259,15 +264,14 @@ def common_rows(t: dict) -> dict:
         if not rows or "qdot" not in cols:
             out[m] = {"datasets": rows, "columns": cols, "totals": {}, "order": [], "qdot_rank": None}
             continue
-        tot = {a: float(sum(np.mean(t["cells"][(d, a)][m]) for d in rows)) for a in cols}
-        paper = {a: round(sum(PAPER[a][DATASETS.index(d)] for d in rows), 1) for a in cols}
+        tot = totals(t, m, rows)  # every column of cols has SEEDS seeds on these rows, the others on none
+        paper = {a: round(paper_total(a, rows), 1) for a in cols}
         order, paper_order = (sorted(cols, key=x.get, reverse=True) for x in (tot, paper))
         vs = {}
         for b in cols:
             if b != "qdot":
                 strata = [[p[m] for p in paired_diffs(t, d, "qdot", b).values()] for d in rows]
-                vs[b] = _paired(strata) | {"pairs": sum(map(len, strata))}
-                vs[b]["verdict"] = verdict(vs[b]["ci"], "Q-DOT", ALGO_NAMES[b], p=vs[b]["sign_flip"]["p"])
+                vs[b] = _paired(strata, "Q-DOT", ALGO_NAMES[b]) | {"pairs": sum(map(len, strata))}
         out[m] = {"datasets": rows, "columns": cols, "totals": tot, "order": order,
                   "qdot_rank": order.index("qdot") + 1, "paper_totals": paper, "paper_order": paper_order,
                   "paper_qdot_rank": paper_order.index("qdot") + 1, "qdot_minus": vs}
