@@ -30,7 +30,7 @@ from typing import Optional
 import tyro
 
 from qdot.errors import DataError
-from qdot.errors import ConfigError, QdotError, require
+from qdot.errors import ConfigError, QdotError, is_out_of_memory, out_of_memory_error, require
 
 USAGE = __doc__.split("\n\n")[1]
 
@@ -529,7 +529,12 @@ def main(argv: Optional[list[str]] = None) -> None:
               file=sys.stderr)
         sys.exit(2)
     try:
-        commands[argv[0]](argv[1:])
+        try:
+            commands[argv[0]](argv[1:])
+        except Exception as err:  # an allocation failure outside training's own handling: one line too
+            if is_out_of_memory(err):
+                raise out_of_memory_error(err, f"qdot {argv[0]}", "the sizes it was given") from None
+            raise
     except QdotError as err:
         print("qdot: error: " + " ".join(ln.strip() for ln in str(err).splitlines() if ln.strip()),
               file=sys.stderr)

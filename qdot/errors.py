@@ -6,7 +6,8 @@ was expected.
 * :class:`ConfigError`     a bad option or argument (``--steps 0``, ``--seeds 0,0``, ...);
 * :class:`DataError`       bad dataset or run-directory input;
 * :class:`EnvCreationError` (a DataError) an environment id Gymnasium cannot make;
-* :class:`DivergenceError` training produced non-finite losses or parameters.
+* :class:`DivergenceError` training produced non-finite losses or parameters;
+* :class:`ResourceError`   the sizes asked for do not fit in the machine's memory.
 
 This module imports nothing from qdot, so every layer can use it.
 """
@@ -35,6 +36,23 @@ class ConfigError(QdotError):
 
 class DivergenceError(QdotError):
     """Training became non-finite; the last finite checkpoint is kept."""
+
+
+class ResourceError(QdotError):
+    """The program asked for (batch, widths, context, seeds) does not fit in memory; a run that had
+    trained nothing yet leaves no directory, one that had keeps its last checkpoint."""
+
+
+def is_out_of_memory(err: BaseException) -> bool:
+    """XLA's allocation failure (``RESOURCE_EXHAUSTED``), told apart from every other runtime error
+    by name and message, so that this module still imports nothing (not even jax)."""
+    return type(err).__name__ in ("JaxRuntimeError", "XlaRuntimeError") and "RESOURCE_EXHAUSTED" in str(err)
+
+
+def out_of_memory_error(err: BaseException, what: str, sizes: str) -> ResourceError:
+    """One line for an allocation failure: what ran out, XLA's first line, and the options that size it."""
+    first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+    return ResourceError(f"{what}: out of memory ({first}); expected sizes that fit this machine: lower {sizes}")
 
 
 def require(module: str, extra: str = "experiments", what: str = ""):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import shutil
 import time
 from pathlib import Path
 from typing import Optional
@@ -21,7 +22,8 @@ import numpy as np
 from qdot import agents
 from qdot.data.digest import content_sha256
 from qdot.data.loader import Dataset, load_dataset
-from qdot.errors import ConfigError, DataError, DivergenceError, refuse_file_in_the_way
+from qdot.errors import (ConfigError, DataError, DivergenceError, is_out_of_memory, out_of_memory_error,
+                         refuse_file_in_the_way)
 from qdot.training import checkpoint, evaluation, finite, loggers, loop, validate
 from qdot.training.config import RunConfig
 from qdot.training.progress import TrainingProgress
@@ -179,13 +181,55 @@ def train_seeds(run: RunConfig, seeds: list[int], agent_config=None, resume: boo
 
     algo = agents.get(run.algo)
     transitions = training_transitions(algo, agent_config, dataset)
-    fresh = [_make_run_state(r, agent_config, dataset, transitions) for r in runs]
+    try:
+        fresh = [_make_run_state(r, agent_config, dataset, transitions) for r in runs]
+    except Exception as err:
+        if is_out_of_memory(err):
+            raise out_of_memory_error(err, f"--algo {run.algo}: the initial parameters", _memory_sizes(run, runs)) \
+                from None
+        raise
+    made = _folders_to_make([Path(r.workdir) for r in runs])
     workdirs = [_prepare_workdir(r, agent_config, dataset, resume, command, sha256) for r in runs]
-    with contextlib.ExitStack() as held:
-        for w in workdirs:  # refuse a run directory another process is training, before touching its files
-            held.enter_context(RunLock(w))
-        return _train_locked(run, runs, workdirs, algo, dataset, transitions, fresh, resume, command, seed_layout,
-                             agent_config)
+    try:
+        with contextlib.ExitStack() as held:
+            for w in workdirs:  # refuse a run directory another process is training, before touching its files
+                held.enter_context(RunLock(w))
+            return _train_locked(run, runs, workdirs, algo, dataset, transitions, fresh, resume, command,
+                                 seed_layout, agent_config)
+    except Exception as err:
+        if not is_out_of_memory(err):
+            raise
+        if any(checkpoint.exists(w) for w in workdirs):  # trained before it ran out: keep, resumable
+            kept = f"; the last checkpoint is kept (qdot train --resume {workdirs[0]})"
+        else:  # nothing trained: like a refused run, leave nothing behind
+            for folder in made:
+                shutil.rmtree(folder, ignore_errors=True)
+            kept = ""
+        raise out_of_memory_error(err, f"--algo {run.algo}: the training program", _memory_sizes(run, runs) + kept) \
+            from None
+
+
+def _memory_sizes(run: RunConfig, runs: list) -> str:
+    """The options that size a training program's memory, for an out-of-memory line."""
+    widths = {"dt": ["--context-len", "--embed-dim", "--n-layers"], "cql": ["--hidden-dims", "--n-actions"]}
+    sizes = ["--batch-size", *widths.get(run.algo, ["--hidden-dims"])]
+    if len(runs) > 1:
+        sizes.append(f"the number of --seeds ({len(runs)})")
+    return ", ".join(sizes[:-1]) + " or " + sizes[-1]
+
+
+def _folders_to_make(workdirs: list[Path]) -> list[Path]:
+    """The outermost folders that making ``workdirs`` creates (what a run that trained nothing removes)."""
+    made = []
+    for w in workdirs:
+        top = None
+        for p in (w, *w.parents):
+            if p.exists():
+                break
+            top = p
+        if top is not None and top not in made:
+            made.append(top)
+    return made
 
 
 def _train_locked(run, runs, workdirs, algo, dataset, transitions, fresh, resume, command, seed_layout,
