@@ -104,7 +104,8 @@ def _guess_domain(dataset: str, data_dir: Optional[str], env_id: Optional[str] =
                else minari.read_metadata(spec.path).get("env_id"))
     except DataError:
         env = None
-    return registry.domain_of_env(env)
+    # an attribute that is not a string is the loader's to refuse, naming the file and the key
+    return registry.domain_of_env(env if isinstance(env, str) else None)
 
 
 def parse_train(argv: list[str]):

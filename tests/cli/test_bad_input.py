@@ -197,6 +197,15 @@ def _corpus(tmp: Path) -> dict:
     del argv[argv.index("--env-id"):argv.index("--env-id") + 2]  # the id comes from the file
     cases["env_id_attribute_unknown"] = (
         "values", argv, [f"{p}: root attribute 'env_id': environment 'NoSuchEnv-v9' cannot be created"], [w])
+    for name, value in (("int", 5), ("array", np.array([1, 2]))):  # not a string: a traceback before
+        p = _file(tmp, f"env-attr-{name}")
+        with h5py.File(p, "r+") as f:
+            f.attrs["env_id"] = value
+        w = tmp / f"w-env-attr-{name}"
+        argv = _train(p, w)
+        del argv[argv.index("--env-id"):argv.index("--env-id") + 2]
+        cases[f"env_id_attribute_{name}"] = (
+            "values", argv, [f"{p}: root attribute 'env_id': expected a Gymnasium environment id (a string)"], [w])
     arg_case("options", "unknown_algo", ["--algo", "nope"], ["--algo nope", "unknown algorithm"])
     arg_case("options", "log_unknown_backend", ["--log", "jsonl,bogus"], ["--log jsonl,bogus", "unknown backend bogus"])
     # -- run directories --
