@@ -25,12 +25,13 @@ import io
 import json
 import shlex
 import sys
+from pathlib import Path
 from typing import Optional
 
 import tyro
 
-from qdot.errors import DataError
-from qdot.errors import ConfigError, QdotError, is_out_of_memory, out_of_memory_error, require
+from qdot.errors import (ConfigError, DataError, QdotError, is_out_of_memory, out_of_memory_error, refuse_file_in_the_way,
+                         require)
 
 USAGE = __doc__.split("\n\n")[1]
 
@@ -83,8 +84,13 @@ def _sweep_config(argv: list[str]):
     cfg.train_args = tuple(cfg.train_args) + tuple(extra)
     return cfg
 
+class _PeekParser(argparse.ArgumentParser):
+    def error(self, message):  # argparse prints a usage line, then exits: one ConfigError line instead
+        raise ConfigError(message.replace("argument ", "", 1))
+
+
 def _peek(argv: list[str], *names: str) -> dict:
-    p = argparse.ArgumentParser(add_help=False)
+    p = _PeekParser(add_help=False)
     for n in names:
         p.add_argument(n)
     known, _ = p.parse_known_args(argv)
@@ -145,6 +151,16 @@ def parse_train(argv: list[str]):
     return parsed.run, parsed.agent, seeds
 
 
+def _resume_alone(argv: list[str], workdir: str) -> None:
+    """``--resume DIR`` continues with the options DIR/config.json records: any other argument is
+    refused rather than silently ignored."""
+    others = [a for a in argv if a not in ("--resume", workdir, f"--resume={workdir}")]
+    if others:
+        raise ConfigError(f"--resume {workdir}: cannot be combined with {' '.join(others)} (a resumed run continues "
+                          f"with the options recorded in its config.json; expected `qdot train --resume DIR` alone, "
+                          f"or a new run for other options)")
+
+
 def cmd_train(argv: list[str]) -> None:
     from qdot.behaviour import make
     from qdot.training.run import resume_run, train_seeds
@@ -152,6 +168,7 @@ def cmd_train(argv: list[str]) -> None:
     command = "qdot train " + " ".join(shlex.quote(a) for a in argv)
     peek = _peek(argv, "--resume")
     if peek["resume"]:
+        _resume_alone(argv, peek["resume"])
         for final in resume_run(peek["resume"], command=command):
             _print_final(final)
         return
@@ -214,7 +231,7 @@ class MakeArgs:
     """Generated dataset id: <env>-<kind>-v5 (recipe third, e.g. hopper-random-v5) or <env>-<kind>-d4rl-v5
     (recipe d4rl, matched to D4RL v2's statistics, e.g. hopper-medium-d4rl-v5); `qdot data list` shows them."""
     size: Optional[int] = None
-    """Transitions (default: 1M, D4RL's size). Another size writes <id>-n<size>.hdf5."""
+    """Transitions (default: 1M, D4RL's size; at most 50M). Another size writes <id>-n<size>.hdf5."""
     seed: int = 0
     """Seed of the environment and the behaviour policy."""
     data_dir: Optional[str] = None
@@ -235,6 +252,22 @@ class InfoArgs:
     """Data folder (default: $QDOT_DATA_DIR, else ~/.qdot/data)."""
 
 
+#: The most transitions ``qdot data make`` collects (50x D4RL's 1M): the arrays are held in memory
+#: until the file is written, and a larger size would run for days before it ran out of memory.
+MAX_MAKE_SIZE = 50_000_000
+
+
+def _parse_make(argv: list[str]) -> MakeArgs:
+    from qdot.training.validate import MAX_SEED, check_int
+
+    a = _cli(MakeArgs, argv, "qdot data make")
+    check_int("size", a.size, 2, MAX_MAKE_SIZE, optional=True)  # s' comes from the next row: at least 2 rows
+    check_int("seed", a.seed, 0, MAX_SEED)
+    if a.format not in ("d4rl", "minari", "minari-arrow"):
+        raise DataError(f"--format {a.format!r}: expected d4rl, minari or minari-arrow")
+    return a
+
+
 def cmd_data(argv: list[str]) -> None:
     from qdot.behaviour import make
     from qdot.data import registry
@@ -244,13 +277,7 @@ def cmd_data(argv: list[str]) -> None:
         raise DataError("usage: qdot data {make ID | info ID_OR_PATH | list}")
     sub, rest = argv[0], argv[1:]
     if sub == "make":
-        from qdot.training.validate import MAX_SEED, check_int
-
-        a = _cli(MakeArgs, rest, "qdot data make")
-        check_int("size", a.size, 2, optional=True)  # s' comes from the next row: at least 2 rows
-        check_int("seed", a.seed, 0, MAX_SEED)
-        if a.format not in ("d4rl", "minari", "minari-arrow"):
-            raise DataError(f"--format {a.format!r}: expected d4rl, minari or minari-arrow")
+        a = _parse_make(rest)
         if a.format == "d4rl":
             print(make.make_dataset(a.dataset, a.data_dir, seed=a.seed, size=a.size, force=a.force))
         else:
@@ -319,14 +346,27 @@ class TableArgs:
     """Seed of the bootstrap."""
 
 
-def cmd_table(argv: list[str]) -> None:
-    from qdot.experiments.table import write_table
+#: The most bootstrap resamples ``qdot table --reps`` takes (rliable's examples use 2,000 to 50,000).
+MAX_REPS = 1_000_000
 
+
+def _parse_table(argv: list[str]) -> TableArgs:
     from qdot.training.validate import check_int
 
     a = _cli(TableArgs, argv, "qdot table")
-    check_int("reps", a.reps, 1)
+    check_int("reps", a.reps, 1, MAX_REPS)
     check_int("bootstrap_seed", a.bootstrap_seed, 0, 2**32 - 1)  # numpy's legacy seed range
+    if Path(a.out).is_dir():
+        raise ConfigError(f"--out {a.out}: is a directory (expected an output path without suffix, e.g. "
+                          f"{Path(a.out) / 'table'}, which writes {Path(a.out) / 'table.md'} and .tex)")
+    refuse_file_in_the_way(Path(a.out).parent, f"--out {a.out}", "a folder for the tables")
+    return a
+
+
+def cmd_table(argv: list[str]) -> None:
+    from qdot.experiments.table import write_table
+
+    a = _parse_table(argv)
     if a.rliable:  # before anything is written
         from qdot.experiments.stats import require_rliable
 
@@ -356,22 +396,47 @@ class PlotArgs:
     """PNG path (default: results/<kind>.png)."""
 
 
+FIGURES = ("transport", "alpha", "curves", "profile")
+#: What ``qdot plot --out`` may end in (matplotlib's own writers, without its optional backends).
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg", ".svgz", ".eps", ".ps", ".jpg", ".jpeg", ".tif", ".tiff", ".webp")
+
+
+def _parse_plot(argv: list[str]) -> PlotArgs:
+    a = _cli(PlotArgs, argv, "qdot plot")
+    if a.kind not in FIGURES:
+        raise DataError(f"qdot plot {a.kind}: unknown figure (expected transport, alpha, curves or profile)")
+    a.out = a.out or f"results/{a.kind}.png"  # its folder is made when the figure is written
+    _check_out_file(a.out, FIGURE_SUFFIXES, "a figure file")
+    return a
+
+
+def _check_out_file(out: str, suffixes, what: str) -> None:
+    """An ``--out`` file path: not a directory, not under a file, ending in one of ``suffixes``
+    (a writer that appends its own suffix, or refuses one it does not know, would write elsewhere)."""
+    path = Path(out)
+    if path.is_dir():
+        raise ConfigError(f"--out {out}: is a directory (expected {what} ending in {' or '.join(suffixes[:3])}"
+                          f"{', ...' if len(suffixes) > 3 else ''})")
+    if path.suffix.lower() not in suffixes:
+        raise ConfigError(f"--out {out}: expected {what} ending in {', '.join(suffixes)}"
+                          f" (found {path.suffix or 'no suffix'})")
+    refuse_file_in_the_way(path.parent, f"--out {out}", "a folder for the file")
+
+
 def cmd_plot(argv: list[str]) -> None:
     from qdot.experiments import plots
 
-    a = _cli(PlotArgs, argv, "qdot plot")
+    a = _parse_plot(argv)
     require("matplotlib", "experiments", "qdot plot")
-    out = a.out or f"results/{a.kind}.png"  # its folder is made when the figure is written
+    out = a.out
     if a.kind == "transport":
         path = plots.plot_transport(a.runs, out)
     elif a.kind == "alpha":
         path = plots.plot_alpha(a.runs, out)
     elif a.kind == "curves":
         path = plots.plot_curves(a.runs, out)
-    elif a.kind == "profile":
-        path = plots.plot_profile(a.runs, out)
     else:
-        raise DataError(f"qdot plot {a.kind}: unknown figure (expected transport, alpha, curves or profile)")
+        path = plots.plot_profile(a.runs, out)
     print(f"wrote {path}")
 
 
@@ -385,10 +450,21 @@ class ExportArgs:
     """Output file (default: <run>/policy.<format>)."""
 
 
+def _parse_export(argv: list[str]) -> ExportArgs:
+    from qdot.export import FORMATS
+
+    a = _cli(ExportArgs, argv, "qdot export")
+    if a.format not in FORMATS:
+        raise DataError(f"--format {a.format}: unknown export format (expected one of {', '.join(FORMATS)})")
+    if a.out is not None:  # np.savez would append .npz to another name, and print a path it did not write
+        _check_out_file(a.out, (f".{a.format}",), f"a --format {a.format} file")
+    return a
+
+
 def cmd_export(argv: list[str]) -> None:
     from qdot.export import export_run
 
-    a = _cli(ExportArgs, argv, "qdot export")
+    a = _parse_export(argv)
     print(f"wrote {export_run(a.workdir, a.format, a.out)}")
 
 
@@ -419,8 +495,10 @@ def _dry_train(argv: list[str]):
     suggests, and put back into the result."""
     from qdot.data import registry
 
-    if _peek(argv, "--resume")["resume"]:
-        return {"resume": _peek(argv, "--resume")["resume"]}
+    resume = _peek(argv, "--resume")["resume"]
+    if resume:
+        _resume_alone(argv, resume)
+        return {"resume": resume}
     peek = _peek(argv, "--dataset", "--data-dir", "--env-id")
     dataset = peek["dataset"]
     if dataset is None:
@@ -457,7 +535,7 @@ def dry_parse(argv: list[str]):
         return "help"
     if name == "train":
         return _dry_train(rest)
-    from qdot.training.validate import MAX_SEED, check_int
+    from qdot.training.validate import check_int
 
     if name == "eval":
         a = _cli(EvalArgs, rest, "qdot eval")
@@ -467,12 +545,7 @@ def dry_parse(argv: list[str]):
         if not rest or rest[0] not in ("make", "info", "list"):
             raise DataError("usage: qdot data {make ID | info ID_OR_PATH | list}")
         if rest[0] == "make":
-            a = _cli(MakeArgs, rest[1:], "qdot data make")
-            check_int("size", a.size, 2, optional=True)
-            check_int("seed", a.seed, 0, MAX_SEED)
-            if a.format not in ("d4rl", "minari", "minari-arrow"):
-                raise DataError(f"--format {a.format!r}: expected d4rl, minari or minari-arrow")
-            return a
+            return _parse_make(rest[1:])
         if rest[0] == "info":
             return _cli(InfoArgs, rest[1:], "qdot data info")
         p = argparse.ArgumentParser(prog="qdot data list", add_help=False)
@@ -493,22 +566,11 @@ def dry_parse(argv: list[str]):
                 raise ConfigError(f"qdot sweep: run {job.workdir}: {err}") from None
         return cfg
     if name == "table":
-        a = _cli(TableArgs, rest, "qdot table")
-        check_int("reps", a.reps, 1)
-        check_int("bootstrap_seed", a.bootstrap_seed, 0, 2**32 - 1)
-        return a
+        return _parse_table(rest)
     if name == "plot":
-        a = _cli(PlotArgs, rest, "qdot plot")
-        if a.kind not in ("transport", "alpha", "curves", "profile"):
-            raise DataError(f"qdot plot {a.kind}: unknown figure (expected transport, alpha, curves or profile)")
-        return a
+        return _parse_plot(rest)
     if name == "export":
-        from qdot.export import FORMATS
-
-        a = _cli(ExportArgs, rest, "qdot export")
-        if a.format not in FORMATS:
-            raise DataError(f"--format {a.format}: unknown export format (expected one of {', '.join(FORMATS)})")
-        return a
+        return _parse_export(rest)
     from qdot.check import CheckConfig
 
     if not rest or rest[0].startswith("-"):

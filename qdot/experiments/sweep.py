@@ -26,6 +26,7 @@ import dataclasses
 import itertools
 import json
 import os
+import socket
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -274,13 +275,36 @@ def _run_local(todo: list[Job], layout: str, workers: Optional[int], log, cores:
         return list(pool.map(one, todo))
 
 
+def check_ray_address(address: str, timeout_s: float = 5.0) -> None:
+    """``--ray-address`` is ``local``, ``auto``, or ``[ray://]HOST:PORT`` where something answers
+    within ``timeout_s`` (``ray.init`` would retry an unreachable head for minutes). Run only when the
+    sweep starts, after every other check (the docs' dry parse never connects)."""
+    if address in ("local", "auto"):
+        return
+    host, sep, port = address.split("://", 1)[-1].rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError(f"--ray-address {address}: expected HOST:PORT (or ray://HOST:PORT), auto or local")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as err:
+        raise ConfigError(f"--ray-address {address}: nothing answers there within {timeout_s:g} s "
+                          f"({type(err).__name__}: {err}); expected a running Ray cluster's head "
+                          f"(ray start --head prints its address), auto or local") from None
+
+
 def _run_ray(todo: list[Job], address: str, log) -> list[int]:
     from qdot.errors import require
 
     ray = require("ray", "experiments", "a sweep on Ray (--ray-address)")
 
-    ray.init(address=None if address == "local" else address, ignore_reinit_error=True,
-             include_dashboard=False, log_to_driver=False)
+    check_ray_address(address)
+    try:
+        ray.init(address=None if address == "local" else address, ignore_reinit_error=True,
+                 include_dashboard=False, log_to_driver=False)
+    except (ConnectionError, RuntimeError, ValueError) as err:
+        raise ConfigError(f"--ray-address {address}: cannot join a Ray cluster there "
+                          f"({type(err).__name__}: {str(err).strip().splitlines()[0] if str(err).strip() else ''}); "
+                          f"expected a running cluster's head (ray start --head), auto or local") from None
     run_job = ray.remote(num_cpus=1)(lambda job: execute(job, None, True))
     codes = []
     for rc, line in ray.get([run_job.remote(j) for j in todo]):

@@ -65,7 +65,8 @@ class Run:
     def transport(self, observations, actions) -> np.ndarray:
         """T(s, a) = grad_a psi(s, a) of a Q-DOT run."""
         if self.algo.transport is None:
-            raise ValueError(f"{self.workdir}: a {self.config['algo']} run has no transport map")
+            raise DataError(f"{self.workdir}: {self.config['algo']} runs have no transport map T(s, a) "
+                            f"(expected a Q-DOT run)")
         obs = np.atleast_2d(np.asarray(observations, dtype=np.float32))
         act = np.atleast_2d(np.asarray(actions, dtype=np.float32))
         out = np.asarray(self._transport(self.agent, obs, act))

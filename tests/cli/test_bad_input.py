@@ -249,6 +249,10 @@ def _corpus(tmp: Path) -> dict:
     cases["eval_truncated_checkpoint"] = ("checkpoint", ["eval", str(trunc)],
                                           [str(trunc / "checkpoint.msgpack"), "truncated"], [])
     cases["eval_cmd_episodes_0"] = ("checkpoint", ["eval", str(run), "--episodes", "0"], ["--episodes 0"], [])
+    # --resume takes the run's recorded options: another option was silently ignored before
+    cases["resume_with_other_options"] = ("rundir", ["train", "--resume", str(run), "--steps", "20"],
+                                          [f"--resume {run}", "cannot be combined with --steps 20"], [])
+    cases["resume_without_a_value"] = ("rundir", ["train", "--resume"], ["--resume", "expected one argument"], [])
     # -- tyro's usage errors: one line too (a box of several lines before) --
     arg_case("usage", "steps_not_a_number", ["--steps", "abc"], ["qdot train", "--steps", "abc"])
     arg_case("usage", "unknown_option", ["--no-such-option", "1"], ["qdot train", "--no-such-option"])
@@ -285,6 +289,10 @@ def _corpus(tmp: Path) -> dict:
     bad_file.write_text("not hdf5")
     sweep_case("sweep_unreadable_dataset", [], [str(bad_file), "not a readable HDF5 file"], dataset=bad_file)
     sweep_case("sweep_root_under_file", [], ["--root", str(afile), "is a file"], root=afile / "sweep")
+    # ray.init retried an unreachable head for minutes before
+    sweep_case("sweep_ray_unreachable", ["--ray-address", "127.0.0.1:1"],
+               ["--ray-address 127.0.0.1:1", "nothing answers there", "ray start --head"])
+    sweep_case("sweep_ray_not_an_address", ["--ray-address", "bogus"], ["--ray-address bogus", "HOST:PORT"])
     # -- the other commands (an empty figure, a silently ignored --size 0, a traceback, before) --
     cases["plot_curves_no_runs"] = ("commands", ["plot", "curves", str(tmp / "nowhere"), "--out",
                                                  str(tmp / "figs" / "c.png")], ["nowhere", "nothing to plot"],
@@ -292,17 +300,44 @@ def _corpus(tmp: Path) -> dict:
     cases["plot_alpha_no_qdot_runs"] = ("commands", ["plot", "alpha", str(notrun), "--out", str(tmp / "figs" / "a.png")],
                                         ["not-a-run", "Q-DOT"], [tmp / "figs"])
     cases["data_make_size_0"] = ("commands", ["data", "make", "hopper-random-v5", "--size", "0", "--data-dir",
-                                              str(tmp / "made")], ["--size 0", ">= 2"], [tmp / "made"])
+                                              str(tmp / "made")], ["--size 0", "[2, 50000000]"], [tmp / "made"])
     cases["data_make_seed_negative"] = ("commands", ["data", "make", "hopper-random-v5", "--seed=-1", "--data-dir",
                                                      str(tmp / "made")], ["--seed -1"], [tmp / "made"])
     cases["table_reps_0"] = ("commands", ["table", str(run), "--reps", "0", "--out", str(tmp / "tab" / "t")],
                              ["--reps 0"], [tmp / "tab"])
+    # bootstrap arrays of 10^10 rows (a numpy MemoryError before)
+    cases["table_reps_10_10"] = ("commands", ["table", str(run), "--reps", "10000000000", "--out",
+                                              str(tmp / "tab" / "t")], ["--reps 10000000000", "[1, 1000000]"],
+                                 [tmp / "tab"])
+    # a folder as --out: tables written beside it, as <folder>.md, before
+    cases["table_out_is_a_directory"] = ("commands", ["table", str(run), "--out", str(notrun)],
+                                         [f"--out {notrun}", "is a directory", "without suffix"], [])
+    # a suffix matplotlib has no writer for (a traceback and an empty folder before), none (it wrote
+    # c.png and printed c), a folder
+    for name, out, needle in (("xyz", tmp / "fig-xyz" / "c.xyz", "found .xyz"),
+                              ("none", tmp / "fig-none" / "c", "found no suffix"),
+                              ("dir", notrun, "is a directory")):
+        cases[f"plot_out_{name}"] = ("commands", ["plot", "curves", str(run), "--out", str(out)],
+                                     [f"--out {out}", needle], [] if name == "dir" else [out.parent])
+    cases["plot_transport_not_qdot"] = ("commands", ["plot", "transport", str(run), "--out",
+                                                     str(tmp / "fig-t" / "t.png")],
+                                        [str(run), "iql runs have no transport map", "Q-DOT"], [tmp / "fig-t"])
+    # np.savez appends .npz to another name, and the path printed was not the one written
+    cases["export_out_directory"] = ("commands", ["export", str(run), "--format", "npz", "--out", str(notrun)],
+                                     [f"--out {notrun}", "is a directory"], [])
+    cases["export_out_wrong_suffix"] = ("commands", ["export", str(run), "--format", "npz", "--out",
+                                                     str(tmp / "exp" / "policy.onnx")],
+                                        ["--out", "policy.onnx", "ending in .npz"], [tmp / "exp"])
+    # collecting 10^12 transitions in memory ran for hours before
+    cases["data_make_size_10_12"] = ("commands", ["data", "make", "hopper-random-v5", "--size", "1000000000000",
+                                                  "--data-dir", str(tmp / "made")],
+                                     ["--size 1000000000000", "[2, 50000000]"], [tmp / "made"])
     cases["check_negative_tolerance"] = ("commands", ["check", str(run), "--ot-tol=-1"], ["--ot-tol -1", ">= 0"], [])
     cases["check_nan_tolerance"] = ("commands", ["check", str(run), "--hessian-tol", "nan"], ["--hessian-tol nan"], [])
     cases["check_outside_frac_2"] = ("commands", ["check", str(run), "--max-outside-frac", "2"],
                                      ["--max-outside-frac 2", "[0, 1]"], [])
     cases["export_out_under_file"] = ("commands", ["export", str(run), "--format", "npz", "--out",
-                                                   str(afile / "policy.npz")], ["--out", "cannot be written"], [])
+                                                   str(afile / "policy.npz")], ["--out", f"{afile} is a file"], [])
     w = tmp / "w-data-dir-file"
     cases["train_data_dir_is_file"] = ("commands", ["train", "--dataset", "hopper-random-v5", "--data-dir", str(afile),
                                                     "--steps", "10", "--workdir", str(w)],

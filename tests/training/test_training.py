@@ -16,6 +16,7 @@ import pytest
 import qdot
 from qdot.cli import main
 from qdot.behaviour.make import make_dataset
+from qdot.errors import DataError
 from qdot.training.config import RunConfig
 from qdot.training.run import train_and_evaluate
 from qdot.training.rundir import config_from_dict
@@ -83,7 +84,7 @@ def test_cli_trains_and_evaluates_in_mujoco(hopper_random, tmp_path, capsys, alg
         t = r.transport(obs, acts)
         assert t.shape == (4, 3) and np.all(np.isfinite(t))
     else:
-        with pytest.raises(ValueError):
+        with pytest.raises(DataError, match="runs have no transport map"):  # one qdot: error: line in the CLI
             r.transport(obs, obs[:, :3])
 
 
