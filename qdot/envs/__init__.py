@@ -50,7 +50,11 @@ error class, so both the data and the training layers use it.
 
 from __future__ import annotations
 
+import contextlib
+import importlib
+import io
 import json
+import sys
 from typing import Optional, Sequence
 
 import gymnasium as gym
@@ -162,13 +166,30 @@ def _kitchen_shim() -> bool:
     return True
 
 
+#: The one line Gymnasium-Robotics prints to stderr on import (a Farama notification about the
+#: Adroit tasks' rewards, which qdot does not use); a refusal would otherwise be three lines, not one.
+_ROBOTICS_NOTICE = "without an environment version update"
+
+
+def _import_quietly(module: str):
+    """Import ``module`` with its import-time notice dropped; anything else it prints goes to stderr."""
+    buf = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(buf):
+            return importlib.import_module(module)
+    finally:
+        rest = [ln for ln in buf.getvalue().splitlines() if ln.strip() and _ROBOTICS_NOTICE not in ln]
+        if rest:
+            sys.stderr.write("\n".join(rest) + "\n")
+
+
 def ensure_robotics() -> None:
     """Register Gymnasium-Robotics' environments (once) and apply the kitchen shim."""
     global _robotics_ready
     if _robotics_ready:
         return
     try:
-        import gymnasium_robotics
+        gymnasium_robotics = _import_quietly("gymnasium_robotics")
     except ImportError as err:
         raise DataError(f"AntMaze and Kitchen need gymnasium-robotics, which is not installed ({err}); "
                         f"install it with {ROBOTICS_HINT}") from None

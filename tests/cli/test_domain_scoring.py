@@ -6,11 +6,13 @@ and ``qdot table`` refuses runs scored on different scales."""
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import gymnasium as gym
+import h5py
 import numpy as np
 import pytest
 from conftest import write_d4rl
@@ -64,8 +66,13 @@ def ran(tmp_path_factory):
     write_d4rl(maze, n=80, obs_dim=29, act_dim=8)
     hopper = tmp / "hopper-mine-v5.hdf5"  # a user's Hopper-v5 data with its own references
     write_d4rl(hopper, n=80, attrs={"env_id": "Hopper-v5", "ref_min_score": 0.0, "ref_max_score": 1000.0})
-    w = {k: str(tmp / "runs" / k) for k in ("ant", "kitchen", "maze", "hopper_d4rl", "hopper_own")}
-    cases = {
+    damaged = tmp / "antmaze-damaged"  # a copy of the AntMaze data without episode 0's desired_goal
+    shutil.copytree(minari_root / "qdottest" / "antmaze" / "umaze-v0", damaged)
+    with h5py.File(damaged / "data" / "main_data.hdf5", "r+") as f:
+        del f["episode_0/observations/desired_goal"]
+    w = {k: str(tmp / "runs" / k) for k in ("ant", "kitchen", "maze", "hopper_d4rl", "hopper_own", "damaged")}
+    cases = {  # the damaged case first: it is the one that imports gymnasium_robotics in this process
+        "ant_damaged": ["train", "--dataset", str(damaged), "--workdir", w["damaged"], *TRAIN],
         "ant": ["train", "--dataset", "qdottest/antmaze/umaze-v0", "--workdir", w["ant"], *TRAIN],
         "kitchen": ["train", "--dataset", "qdottest/kitchen/partial-v0", "--workdir", w["kitchen"], *TRAIN],
         "maze": ["train", "--dataset", str(maze), "--env-id", "qdot/AntMaze_UMaze_D4RL-v0", "--workdir", w["maze"],
@@ -160,3 +167,15 @@ def test_a_table_mixing_scales_is_refused_with_one_line(ran):
     assert not (tmp / "mixed.md").exists()
     alike = _ok(res, "table_alike")
     assert "scored as: return on D4RL's reference scale (random -20.2723, expert 3234.3)" in alike["stdout"]
+
+
+def test_a_damaged_antmaze_dataset_is_one_line_without_gymnasium_robotics_import_notice(ran):
+    """Gymnasium-Robotics prints a notice about its Adroit tasks to stderr when it is imported; a
+    refusal of AntMaze data (the first import in the process) is still one line."""
+    tmp, w, res = ran
+    out = res["ant_damaged"]
+    lines = [ln for ln in out["stderr"].splitlines() if ln.strip()]
+    assert out["code"] == 2 and "Traceback" not in out["stderr"], out["stderr"][-2000:]
+    assert len(lines) == 1 and lines[0].startswith(f"qdot: error: {tmp / 'antmaze-damaged'}"), lines
+    assert "'episode_0/observations'" in lines[0] and "desired_goal" in lines[0]
+    assert not w["damaged"].exists()
