@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from qdot.errors import DataError
-from qdot.experiments.runs import find_runs, mean_stderr
+from qdot.experiments.runs import by_cell, find_runs, mean_stderr
 
 #: Rows of T(s, a) computed per call when mapping a whole dataset.
 TRANSPORT_BATCH = 8192
@@ -126,9 +126,10 @@ def plot_alpha(paths, out) -> Path:
 def plot_curves(paths, out) -> Path:
     """One panel per dataset, one line per algorithm (mean ± standard error over seeds)."""
     groups = defaultdict(lambda: defaultdict(list))
-    for r in find_runs(paths):
-        if r.evaluations and r.evaluations[0].get("normalized_score") is not None:
-            groups[r.dataset][r.algo].append({e["step"]: e["normalized_score"] for e in r.evaluations})
+    runs = [r for r in find_runs(paths) if r.evaluations and r.evaluations[0].get("normalized_score") is not None]
+    by_cell(runs)  # one setting over seeds per line
+    for r in runs:
+        groups[r.dataset][r.algo].append({e["step"]: e["normalized_score"] for e in r.evaluations})
     _require(groups, paths, "no finished runs with normalised-score evaluations")
     plt = _plt()
     fig, axes = _grid(plt, max(len(groups), 1), 4.5, 3.4)

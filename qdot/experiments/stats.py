@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from qdot.errors import DataError
-from qdot.experiments.runs import find_runs
+from qdot.experiments.runs import by_cell, find_runs
 from qdot.errors import require
 
 #: The aggregates, in the order of the table.
@@ -50,9 +50,10 @@ def score_matrices(paths) -> dict:
     from qdot.experiments.table import ALGO_ORDER
 
     cells = defaultdict(list)
-    for r in find_runs(paths):
-        if r.final.get("normalized_score") is not None:
-            cells[(r.dataset, r.algo)].append((r.seed, str(r.path), r.final["normalized_score"] / 100.0))
+    runs = [r for r in find_runs(paths) if r.final.get("normalized_score") is not None]
+    by_cell(runs)  # one setting over seeds per cell
+    for r in runs:
+        cells[(r.dataset, r.algo)].append((r.seed, str(r.path), r.final["normalized_score"] / 100.0))
     algos = [a for a in ALGO_ORDER if any(k[1] == a for k in cells)] + sorted({k[1] for k in cells} - set(ALGO_ORDER))
     datasets = sorted(d for d in {k[0] for k in cells} if all((d, a) in cells for a in algos))
     if not datasets:

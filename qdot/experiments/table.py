@@ -11,7 +11,7 @@ import numpy as np
 
 from qdot.data import registry
 from qdot.errors import DataError
-from qdot.experiments.runs import find_runs, mean_stderr
+from qdot.experiments.runs import by_cell, find_runs, mean_stderr
 
 #: Column order of the paper's Table 1: BC, 10%BC, DT, TD3+BC, CQL, IQL, AdvW, Q-DOT (only algorithms
 #: present in the runs are shown).
@@ -50,6 +50,7 @@ def _check_scoring(scored: dict, r) -> dict:
 
 def collect(paths) -> dict:
     runs = find_runs(paths)
+    by_cell([r for r in runs if r.final.get("normalized_score") is not None])  # one setting over seeds per cell
     cells = defaultdict(list)
     domains, steps, seeds, scored = {}, set(), defaultdict(set), {}
     for r in runs:

@@ -12,6 +12,7 @@ from qdot.experiments import plots, table
 from qdot.experiments.table import ALGO_NAMES
 from qdot.experiments.runs import find_runs
 from qdot.experiments.sweep import SweepConfig, jobs, pick_layout, run_sweep
+from qdot.errors import QdotError
 
 
 TRAIN = ("--eval-interval", "100", "--eval-episodes", "1", "--steps-per-call", "50", "--hidden-dims", "32", "32")
@@ -81,15 +82,20 @@ def _final_scores(root_dirs):
 @pytest.mark.slow
 def test_table_from_run_directories(sweeps, tmp_path):
     root, _, _ = sweeps
-    md, tex = table.write_table([root / "a", root / "b"], str(tmp_path / "t"))
+    # sweep b's two alpha points are both seed 0 of Q-DOT: one cell cannot hold them, one point can
+    with pytest.raises(QdotError, match="both are seed 0 of qdot"):
+        table.write_table([root / "a", root / "b"], str(tmp_path / "mixed"))
+    assert not list(tmp_path.glob("mixed*"))
+    point = next((root / "b" / "qdot").iterdir()) / "alpha5"
+    md, tex = table.write_table([root / "a", point], str(tmp_path / "t"))
     lines = md.read_text().splitlines()
     header = [c.strip() for c in lines[0].strip("|").split("|")]
     assert header.index("BC") < header.index("IQL") < header.index("Q-DOT")
     rows = {r.strip("|").split("|")[0].strip(): [c.strip() for c in r.strip("|").split("|")] for r in lines[2:]
             if r.startswith("|")}
     name = {"bc": "BC", "iql": "IQL", "qdot": "Q-DOT"}
-    cells = _final_scores([root / "a", root / "b"])
-    assert cells
+    cells = _final_scores([root / "a", point])
+    assert cells and len(cells) == 3
     for (dataset, algo), scores in cells.items():
         m, se = _by_hand(scores)
         assert rows[dataset][header.index(name[algo])].strip("*") == f"{m:.1f} ± {se:.1f}"
