@@ -14,6 +14,7 @@ This module imports nothing from qdot, so every layer can use it.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 
 
@@ -65,6 +66,16 @@ def require(module: str, extra: str = "experiments", what: str = ""):
         who = f"{what} needs" if what else "this needs"
         raise QdotError(f"{who} the Python package '{module.split('.')[0]}', which cannot be imported ({err}); "
                         f"install it with pip install 'qdot[{extra}]'") from None
+
+
+@contextlib.contextmanager
+def writing(what: str):
+    """Raise an operating-system failure inside the block (a folder that cannot be made, a full or
+    read-only disk) as one :class:`ConfigError` line: ``<what>: cannot be written (<error>)``."""
+    try:
+        yield
+    except OSError as err:
+        raise ConfigError(f"{what}: cannot be written ({type(err).__name__}: {err})") from None
 
 
 def refuse_file_in_the_way(path, what: str, expected: str, error: type = None) -> None:

@@ -34,7 +34,7 @@ from qdot.behaviour.shipped import REFERENCE_EPISODES, random_returns, sac_polic
 from qdot.data import registry
 from qdot.envs import rollout
 from qdot.envs.rollout import rollout_steps
-from qdot.errors import DataError
+from qdot.errors import DataError, writing
 
 #: D4RL's datasets hold 1M transitions.
 DEFAULT_SIZE = 1_000_000
@@ -136,6 +136,8 @@ def make_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[i
     path = spec.path.with_name(f"{dataset_id}{suffix}.hdf5")
     if path.exists() and not force:
         return path
+    with writing(f"--data-dir {path.parent}"):  # before minutes of simulation, not after them
+        path.parent.mkdir(parents=True, exist_ok=True)
     kind = _kind(dataset_id)
     recipe = registry.recipe_of(dataset_id)
     if kind == "medium-expert":  # medium followed by expert: reuse (or make) the two cached files

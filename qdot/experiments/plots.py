@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from qdot.errors import DataError
+from qdot.errors import DataError, writing
 from qdot.experiments.runs import by_cell, find_runs, mean_stderr
 
 #: Rows of T(s, a) computed per call when mapping a whole dataset.
@@ -76,8 +76,9 @@ def transport_points(run_dir, max_trajectories: int | None = None):
 
 def _save(plt, fig, out) -> Path:
     fig.tight_layout()
-    Path(out).parent.mkdir(parents=True, exist_ok=True)  # only once there is a figure to write
-    fig.savefig(out, dpi=120)
+    with writing(f"--out {out}"):
+        Path(out).parent.mkdir(parents=True, exist_ok=True)  # only once there is a figure to write
+        fig.savefig(out, dpi=120)
     plt.close(fig)
     return Path(out)
 

@@ -30,7 +30,7 @@ import numpy as np
 
 from qdot.errors import DataError
 from qdot.experiments.runs import by_cell, find_runs
-from qdot.errors import require
+from qdot.errors import require, writing
 
 #: The aggregates, in the order of the table.
 AGGREGATES = ("iqm", "mean", "median", "optimality_gap")
@@ -139,9 +139,10 @@ def write_rliable(paths, out: str, reps: int = 2000, seed: int = 0) -> tuple[Pat
     summary = compute(paths, reps, seed)
     base = Path(out)
     md, js = base.with_name(base.name + "_rliable.md"), base.with_name(base.name + "_rliable.json")
-    md.parent.mkdir(parents=True, exist_ok=True)
-    md.write_text(render(summary))
-    js.write_text(json.dumps(summary, indent=2))
+    with writing(f"--out {out}"):
+        md.parent.mkdir(parents=True, exist_ok=True)
+        md.write_text(render(summary))
+        js.write_text(json.dumps(summary, indent=2))
     return md, js
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from qdot.data import registry
-from qdot.errors import DataError
+from qdot.errors import DataError, writing
 from qdot.experiments.runs import by_cell, find_runs, mean_stderr
 
 #: Column order of the paper's Table 1: BC, 10%BC, DT, TD3+BC, CQL, IQL, AdvW, Q-DOT (only algorithms
@@ -123,7 +123,8 @@ def write_table(paths, out: str) -> tuple[Path, Path]:
     if not t["cells"]:
         raise DataError(f"{', '.join(map(str, paths))}: no finished runs (directories with final.json) found")
     md, tex = Path(out).with_suffix(".md"), Path(out).with_suffix(".tex")
-    md.parent.mkdir(parents=True, exist_ok=True)
-    md.write_text(render(t, "markdown"))
-    tex.write_text(render(t, "latex"))
+    with writing(f"--out {out}"):
+        md.parent.mkdir(parents=True, exist_ok=True)
+        md.write_text(render(t, "markdown"))
+        tex.write_text(render(t, "latex"))
     return md, tex

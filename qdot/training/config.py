@@ -26,7 +26,7 @@ class RunConfig:
     seed: int = 0
     """Seed of network initialisation, minibatch sampling and evaluation episodes."""
     seeds: Optional[str] = None
-    """Several seeds in one compiled program, e.g. ``0,1,2`` (overrides --seed). Each seed gets its
+    """Several seeds in one compiled program, e.g. ``0,1,2`` (overrides --seed; at most 64). Each seed gets its
     own run directory: <workdir>/s<seed> when --workdir is given, else the single-seed default."""
     seed_layout: str = "unroll"
     """How --seeds share the program: ``unroll`` (side by side; bit-identical to single-seed runs)

@@ -14,6 +14,8 @@ from qdot.errors import ConfigError
 
 #: Limits that keep a run within what one machine can hold (a larger value is a typo, not a plan).
 MAX_BATCH_SIZE = 1 << 20
+#: ``qdot train --seeds``: seeds compiled into one program (``unroll`` compiles a copy per seed).
+MAX_SEEDS_PER_PROGRAM = 64
 MAX_STEPS_PER_CALL = 1_000_000
 #: An evaluation's reset seeds are EVAL_SEED_BASE + run_seed * EVAL_SEED_STRIDE + i
 #: (:func:`qdot.envs.rollout.episode_seeds`): more episodes than the stride would reuse the next run
@@ -137,6 +139,9 @@ def validate_run(run, seeds: list[int]) -> None:
         check_int("seed", seeds[0], 0, MAX_SEED)
     else:
         check_seeds(list(seeds), run.seeds)
+        if len(seeds) > MAX_SEEDS_PER_PROGRAM:
+            raise ConfigError(f"--seeds: {len(seeds)} seeds; expected at most {MAX_SEEDS_PER_PROGRAM} in one program "
+                              f"(each is compiled into it: run more as several commands, or `qdot sweep`)")
     check_int("steps", run.steps, 1, MAX_STEPS)
     check_int("batch_size", run.batch_size, 1, MAX_BATCH_SIZE, optional=True)
     check_int("eval_interval", run.eval_interval, 1, optional=True)

@@ -176,6 +176,8 @@ def _corpus(tmp: Path) -> dict:
     arg_case("options", "batch_size_0", ["--batch-size", "0"], ["--batch-size 0"])
     arg_case("options", "seeds_comma", ["--seeds", ","], ["--seeds", "comma-separated integers"])
     arg_case("options", "seeds_duplicate", ["--seeds", "0,0"], ["--seeds 0,0", "seed 0", "more than once"])
+    # 3,000 seeds compiled into one program: no end in sight before
+    arg_case("options", "seeds_too_many", ["--seeds", ",".join(map(str, range(65)))], ["--seeds: 65 seeds", "at most 64"])
     arg_case("options", "eval_episodes_0", ["--eval-episodes", "0"], ["--eval-episodes 0"])
     assert "eval_episodes_0" in cases
     arg_case("options", "alpha_negative", ["--alpha=-1"], ["--alpha -1", ">= 0"], algo="qdot")
@@ -328,6 +330,17 @@ def _corpus(tmp: Path) -> dict:
     cases["export_out_wrong_suffix"] = ("commands", ["export", str(run), "--format", "npz", "--out",
                                                      str(tmp / "exp" / "policy.onnx")],
                                         ["--out", "policy.onnx", "ending in .npz"], [tmp / "exp"])
+    # folders the OS refuses to make (/proc takes no new entries, even for root): tracebacks before, and
+    # data make only failed after simulating the whole dataset
+    done = _copy_run(run, tmp / "finished", final_json=json.dumps({"normalized_score": 1.0, "steps": 10}).encode(),
+                     evaluations_jsonl=b'{"step": 10, "normalized_score": 1.0}\n')
+    cases["data_make_folder_refused"] = ("commands", ["data", "make", "hopper-random-v5", "--size", "100",
+                                                      "--data-dir", "/proc/qdot-test"],
+                                         ["--data-dir /proc/qdot-test", "cannot be written"], [])
+    cases["table_out_folder_refused"] = ("commands", ["table", str(done), "--out", "/proc/qdot-test/t", "--no-rliable"],
+                                         ["--out /proc/qdot-test/t: cannot be written"], [])
+    cases["plot_out_folder_refused"] = ("commands", ["plot", "curves", str(done), "--out", "/proc/qdot-test/c.png"],
+                                        ["--out /proc/qdot-test/c.png: cannot be written"], [])
     # collecting 10^12 transitions in memory ran for hours before
     cases["data_make_size_10_12"] = ("commands", ["data", "make", "hopper-random-v5", "--size", "1000000000000",
                                                   "--data-dir", str(tmp / "made")],
