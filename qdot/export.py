@@ -109,7 +109,7 @@ def export_run(run_dir, fmt: str = "onnx", out=None) -> Path:
 
     if fmt not in FORMATS:
         raise DataError(f"--format {fmt}: unknown export format (expected one of {', '.join(FORMATS)})")
-    from qdot.errors import ConfigError
+    from qdot.errors import ConfigError, writing
 
     run = qdot.load_run(run_dir)
     if run.algo.step_context is not None:
@@ -117,7 +117,5 @@ def export_run(run_dir, fmt: str = "onnx", out=None) -> Path:
                           f"acts on a context of its episode's last steps, and export writes memoryless "
                           f"observations -> actions policies only")
     out = Path(out) if out else Path(run_dir) / f"policy.{fmt}"
-    try:
+    with writing(f"--out {out}"):
         return export_onnx(run, out) if fmt == "onnx" else export_npz(run, out)
-    except OSError as err:
-        raise ConfigError(f"--out {out}: cannot be written ({type(err).__name__}: {err})") from None
