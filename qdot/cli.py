@@ -428,15 +428,9 @@ def cmd_plot(argv: list[str]) -> None:
 
     a = _parse_plot(argv)
     require("matplotlib", "experiments", "qdot plot")
-    out = a.out
-    if a.kind == "transport":
-        path = plots.plot_transport(a.runs, out)
-    elif a.kind == "alpha":
-        path = plots.plot_alpha(a.runs, out)
-    elif a.kind == "curves":
-        path = plots.plot_curves(a.runs, out)
-    else:
-        path = plots.plot_profile(a.runs, out)
+    figure = {"transport": plots.plot_transport, "alpha": plots.plot_alpha, "curves": plots.plot_curves,
+              "profile": plots.plot_profile}[a.kind]
+    path = figure(a.runs, a.out)
     print(f"wrote {path}")
 
 

@@ -128,9 +128,8 @@ def plot_curves(paths, out) -> Path:
     """One panel per dataset, one line per algorithm (mean ± standard error over seeds)."""
     groups = defaultdict(lambda: defaultdict(list))
     runs = [r for r in find_runs(paths) if r.evaluations and r.evaluations[0].get("normalized_score") is not None]
-    by_cell(runs)  # one setting over seeds per line
-    for r in runs:
-        groups[r.dataset][r.algo].append({e["step"]: e["normalized_score"] for e in r.evaluations})
+    for (dataset, algo), cell in by_cell(runs).items():  # one setting over seeds per line
+        groups[dataset][algo] = [{e["step"]: e["normalized_score"] for e in r.evaluations} for r in cell]
     _require(groups, paths, "no finished runs with normalised-score evaluations")
     plt = _plt()
     fig, axes = _grid(plt, max(len(groups), 1), 4.5, 3.4)

@@ -23,7 +23,6 @@ a table is reproducible and one algorithm's CI does not depend on which others a
 from __future__ import annotations
 
 import json
-from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -49,11 +48,9 @@ def score_matrices(paths) -> dict:
     of final normalised scores / 100 of the finished runs under ``paths``."""
     from qdot.experiments.table import ALGO_ORDER
 
-    cells = defaultdict(list)
     runs = [r for r in find_runs(paths) if r.final.get("normalized_score") is not None]
-    by_cell(runs)  # one setting over seeds per cell
-    for r in runs:
-        cells[(r.dataset, r.algo)].append((r.seed, str(r.path), r.final["normalized_score"] / 100.0))
+    cells = {k: [(r.seed, str(r.path), r.final["normalized_score"] / 100.0) for r in v]  # one setting over seeds
+             for k, v in by_cell(runs).items()}
     algos = [a for a in ALGO_ORDER if any(k[1] == a for k in cells)] + sorted({k[1] for k in cells} - set(ALGO_ORDER))
     datasets = sorted(d for d in {k[0] for k in cells} if all((d, a) in cells for a in algos))
     if not datasets:

@@ -4,7 +4,6 @@ totals per domain (sum of the per-dataset means)."""
 
 from __future__ import annotations
 
-from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -50,17 +49,14 @@ def _check_scoring(scored: dict, r) -> dict:
 
 def collect(paths) -> dict:
     runs = find_runs(paths)
-    by_cell([r for r in runs if r.final.get("normalized_score") is not None])  # one setting over seeds per cell
-    cells = defaultdict(list)
-    domains, steps, seeds, scored = {}, set(), defaultdict(set), {}
-    for r in runs:
-        if r.final.get("normalized_score") is None:
-            continue
+    scored_runs = [r for r in runs if r.final.get("normalized_score") is not None]
+    domains, steps, scored = {}, set(), {}
+    for r in scored_runs:  # scoring first: runs on two scales get that reason, not "different settings"
         _check_scoring(scored, r)
-        cells[(r.dataset, r.algo)].append(r.final["normalized_score"])
         domains[r.dataset] = r.domain
         steps.add(r.final["steps"])
-        seeds[(r.dataset, r.algo)].add(r.seed)
+    cells = {k: [r.final["normalized_score"] for r in v]  # one setting over seeds per cell
+             for k, v in by_cell(scored_runs).items()}
     algos = [a for a in ALGO_ORDER if any(k[1] == a for k in cells)] + sorted(
         {k[1] for k in cells} - set(ALGO_ORDER))
     datasets = sorted(domains, key=lambda d: _row_key(d, domains[d]))
