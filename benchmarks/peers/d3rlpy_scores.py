@@ -10,7 +10,8 @@ Hyperparameters. ``td3bc`` and ``iql`` are d3rlpy's reproductions of the papers'
 
 - ``td3bc``: batch 256, learning rates 3e-4, alpha 2.5, target smoothing 0.2 clipped at 0.5, actor
   every 2 steps, tau 0.005, 2 x 256 networks, observations standardised with the dataset's
-  statistics.
+  statistics, raw rewards (no reward scaler: TD3+BC's code, and qdot's ``--reward-transform
+  default`` since 2026-12-24; qdot's earlier TD3+BC runs record ``auto``, IQL's scaling).
 - ``iql`` (the IQL paper's locomotion settings): batch 256, learning rates 3e-4, the actor's
   cosine-decayed to 0 over ``--steps``, expectile 0.7, inverse temperature 3.0, weights clipped at
   100, tau 0.005, 2 x 256 networks, rewards scaled by 1000 / (max return - min return) over the
@@ -41,9 +42,9 @@ target_action_gap              5.0 (Lagrange only)    alpha_threshold=0.0 (witho
 automatic_entropy_tuning       True                   temp_learning_rate > 0
 init_temperature               1.0                    initial_temperature=1.0
 backup_entropy                 False                  soft_q_backup=False (and max_q_backup=False)
---reward-transform auto        locomotion_scale       reward_scaler=ReturnBasedRewardScaler(
-                               (1000 / (max - min     multiplier=1000.0)
-                               trajectory return))
+--reward-transform default    cql: raw rewards on    no reward_scaler
+                               locomotion (CQL's
+                               code)
 observations                   not normalised         no observation_scaler
 warmup_steps                   0 (table runs)         d3rlpy has no behaviour-cloning warm start, so
                                                       only 0 can be matched (qdot's default 40,000
@@ -175,7 +176,7 @@ CQL_SETTINGS = dict(hidden_units=[256, 256, 256], n_critics=2, actor_learning_ra
                     temp_learning_rate=1e-4, critic_learning_rate=3e-4, batch_size=256, gamma=0.99, tau=0.005,
                     conservative_weight=5.0, n_action_samples=10, alpha_learning_rate=0.0, initial_alpha=1.0,
                     alpha_threshold=0.0, initial_temperature=1.0, soft_q_backup=False, max_q_backup=False,
-                    reward_scaler="ReturnBasedRewardScaler(multiplier=1000.0)", observation_scaler=None)
+                    reward_scaler=None, observation_scaler=None)
 DT_SETTINGS = dict(context_size=20, num_layers=3, num_heads=1, embed_size=128, embed_dropout=0.1,
                    attn_dropout=0.1, resid_dropout=0.1, activation_type="relu", learning_rate=1e-4,
                    optim="AdamW", weight_decay=1e-4, warmup_steps=10_000, clip_grad_norm=0.25, batch_size=64,
@@ -214,8 +215,7 @@ def make_algo(name: str, steps: int, batch_size: int = None, device: str = "cpu:
             conservative_weight=s["conservative_weight"], n_action_samples=s["n_action_samples"],
             alpha_learning_rate=s["alpha_learning_rate"], initial_alpha=s["initial_alpha"],
             alpha_threshold=s["alpha_threshold"], initial_temperature=s["initial_temperature"],
-            soft_q_backup=s["soft_q_backup"], max_q_backup=s["max_q_backup"],
-            reward_scaler=d3rlpy.preprocessing.ReturnBasedRewardScaler(multiplier=1000.0)).create(device=device)
+            soft_q_backup=s["soft_q_backup"], max_q_backup=s["max_q_backup"]).create(device=device)
     if name == "dt":
         s = DT_SETTINGS
         optim = d3rlpy.optimizers.AdamWFactory(

@@ -23,7 +23,12 @@ and the optional hooks, declared here (``None`` when the algorithm has none) rat
 * ``init_context(agent, n) -> context`` and ``step_context(agent, context, obs, prev_rewards) ->
   (context, actions)``: a policy with a memory of its episode (DT's last K steps); evaluation then
   keeps one context per episode instead of calling ``act`` (``envs.rollout.StatefulPolicy``);
-* ``batch_size``: the default of ``--batch-size`` (256, IQL's; DT: 64 windows).
+* ``batch_size``: the default of ``--batch-size`` (256, IQL's; DT: 64 windows);
+* ``reward_transform``: the reward recipe of ``--reward-transform default``
+  (:data:`qdot.data.transitions.RECIPES`): the preprocessing of the algorithm's own reference code.
+  ``auto`` (IQL's) for Q-DOT, IQL and AdvW, whose value learning is IQL's; ``td3bc`` and ``cql``
+  (raw locomotion rewards) for TD3+BC and CQL. BC, 10%BC and DT do not train on the transformed
+  rewards (10%BC ranks and DT conditions on the raw returns), so their ``auto`` has no effect.
 
 SAC is not here: it is the behaviour stage's online agent (:mod:`qdot.behaviour.sac`).
 """
@@ -53,6 +58,7 @@ class Algorithm:
     init_context: Optional[Callable[..., Any]] = None
     step_context: Optional[Callable[..., Any]] = None
     batch_size: int = 256
+    reward_transform: str = "auto"
 
     def preset(self, domain: str, **overrides):
         """The config with the domain's preset (none for an unknown domain) and ``overrides`` applied."""
@@ -70,9 +76,10 @@ ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (
     # 10%BC is behaviour cloning on the selected trajectories
     Algorithm("pbc", pbc.PBCConfig, bc.PRESETS, bc.create, bc.update, bc.act,
               select_transitions=pbc.select_transitions),
+    # TD3+BC and CQL train on the rewards their own code does (raw on locomotion)
     Algorithm("td3bc", td3bc.TD3BCConfig, td3bc.PRESETS, td3bc.create, td3bc.update, td3bc.act,
-              fit_data=td3bc.fit_data),
-    Algorithm("cql", cql.CQLConfig, cql.PRESETS, cql.create, cql.update, cql.act),
+              fit_data=td3bc.fit_data, reward_transform="td3bc"),
+    Algorithm("cql", cql.CQLConfig, cql.PRESETS, cql.create, cql.update, cql.act, reward_transform="cql"),
     # DT trains on trajectory windows and acts with a context of its episode's last K steps
     Algorithm("dt", dt.DTConfig, dt.PRESETS, dt.create, dt.update, dt.act, fit_data=dt.fit_data,
               batch_kind="windows", resolve_data=dt.resolve_data, init_context=dt.init_context,

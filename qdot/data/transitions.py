@@ -22,9 +22,26 @@ TRAJECTORY_SPLIT_TOL = 1e-6
 LOCOMOTION_RETURN_RANGE = 1000.0
 #: IQL shifts AntMaze rewards by this amount (0/1 rewards become -1/0).
 ANTMAZE_REWARD_SHIFT = -1.0
+#: CQL's authors' AntMaze script centres the 0/1 rewards as (r - 0.5) * 4 ("Center reward for
+#: Ant-Maze", ``aviralkumar2907/CQL``, ``d4rl/examples/cql_antmaze_new.py``: -2/+2).
+CQL_ANTMAZE_CENTRE, CQL_ANTMAZE_SCALE = 0.5, 4.0
 
+#: Recipes, each a transform per domain (kitchen, and any domain not named: ``none``):
+#:
+#: * ``auto``: IQL's (``kostrikov/implicit_q_learning``): locomotion ``locomotion_scale``, AntMaze
+#:   ``antmaze_shift``;
+#: * ``td3bc``: TD3+BC's code (``sfujim/TD3_BC``) trains on the raw rewards; the TD3+BC paper has
+#:   no AntMaze, where the IQL paper ran it, so AntMaze keeps IQL's shift;
+#: * ``cql``: CQL's authors' code: raw rewards on Gym-MuJoCo (``cql_mujoco_new.py``), AntMaze
+#:   ``antmaze_cql`` (``cql_antmaze_new.py``).
+RECIPES = {
+    "auto": {"locomotion": "locomotion_scale", "antmaze": "antmaze_shift"},
+    "td3bc": {"antmaze": "antmaze_shift"},
+    "cql": {"antmaze": "antmaze_cql"},
+}
 
-RewardTransform = Literal["auto", "locomotion_scale", "antmaze_shift", "none"]
+RewardTransform = Literal["default", "auto", "td3bc", "cql", "locomotion_scale", "antmaze_shift", "antmaze_cql",
+                          "none"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,9 +54,13 @@ class Preprocessing:
     """D4RL files: take s' from the next row, as ``qlearning_dataset`` does, not ``next_observations``."""
     clip_actions: Optional[float] = 1.0 - ACTION_CLIP_EPS
     """Clip dataset actions to +-this value (IQL: 1 - 1e-5). ``None`` disables clipping."""
-    reward_transform: RewardTransform = "auto"
-    """``auto`` picks by domain: locomotion -> ``locomotion_scale``, antmaze -> ``antmaze_shift``,
-    kitchen -> ``none``."""
+    reward_transform: RewardTransform = "default"
+    """``default``: the algorithm's own recipe, filled in by the run config (``td3bc`` for td3bc,
+    ``cql`` for cql, ``auto`` for the others; ``auto`` when read without an algorithm). A recipe
+    picks by domain. ``auto`` (IQL's): locomotion -> ``locomotion_scale`` (x 1000 / (max - min
+    trajectory return)), antmaze -> ``antmaze_shift`` (r - 1), kitchen -> ``none``. ``td3bc``:
+    ``none``, antmaze ``antmaze_shift``. ``cql``: ``none``, antmaze ``antmaze_cql`` ((r - 0.5) x 4).
+    Or one transform for every domain."""
 
 
 @dataclasses.dataclass
@@ -89,15 +110,21 @@ def compute_dones_float(observations, next_observations, terminals) -> np.ndarra
 
 
 def resolve_reward_transform(transform: RewardTransform, domain: str) -> str:
-    if transform != "auto":
-        return transform
-    return {"locomotion": "locomotion_scale", "antmaze": "antmaze_shift"}.get(domain, "none")
+    """The transform a recipe (:data:`RECIPES`; ``default`` read as ``auto``) applies in ``domain``;
+    a transform is itself."""
+    recipe = "auto" if transform == "default" else transform
+    if recipe in RECIPES:
+        return RECIPES[recipe].get(domain, "none")
+    return transform
 
 
 def transform_rewards(t: Transitions, transform: str, source: str) -> Transitions:
-    """Apply IQL's reward preprocessing (locomotion scale, AntMaze shift, or nothing)."""
+    """Apply one reward transform (IQL's locomotion scale or AntMaze shift, CQL's AntMaze centring,
+    or nothing)."""
     if transform == "none":
         return t
+    if transform == "antmaze_cql":
+        return dataclasses.replace(t, rewards=((t.rewards - CQL_ANTMAZE_CENTRE) * CQL_ANTMAZE_SCALE).astype(np.float32))
     if transform == "antmaze_shift":
         return dataclasses.replace(t, rewards=(t.rewards + ANTMAZE_REWARD_SHIFT).astype(np.float32))
     if transform == "locomotion_scale":

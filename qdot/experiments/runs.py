@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from qdot.data.transitions import resolve_reward_transform
 from qdot.errors import DataError
 from qdot.training.rundir import RunDir, find_finished
 
@@ -60,7 +61,9 @@ EXECUTION_OPTIONS = frozenset({"seed", "seeds", "workdir", "data_dir", "progress
 
 def setting(r: RunRecord) -> dict:
     """What a run computes and how it is scored: its algorithm config and its run options but the
-    execution ones, flattened to ``{"agent.alpha": 5.0, "run.steps": 100000, ...}``."""
+    execution ones, flattened to ``{"agent.alpha": 5.0, "run.steps": 100000, ...}``. The reward
+    transform is the one applied in the run's domain (``auto`` and ``locomotion_scale`` are one
+    setting on locomotion data; so are ``cql`` and ``none``)."""
     flat = {}
 
     def walk(prefix, value):
@@ -72,6 +75,9 @@ def setting(r: RunRecord) -> dict:
 
     walk("agent", r.config.get("agent") or {})
     walk("run", {k: v for k, v in (r.config.get("run") or {}).items() if k not in EXECUTION_OPTIONS})
+    key = "run.preprocessing.reward_transform"
+    if key in flat:
+        flat[key] = resolve_reward_transform(flat[key], (r.config.get("data") or {}).get("domain"))
     return flat
 
 

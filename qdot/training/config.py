@@ -64,7 +64,18 @@ class RunConfig:
     """Logging backends, comma-separated: jsonl (always on), tensorboard (<workdir>/tensorboard),
     wandb (<workdir>/wandb, offline unless WANDB_MODE is set); see qdot/training/loggers.py."""
     preprocessing: Preprocessing = dataclasses.field(default_factory=Preprocessing)
-    """Dataset preprocessing (D4RL qlearning_dataset and IQL defaults)."""
+    """Dataset preprocessing (D4RL qlearning_dataset and IQL defaults; the reward transform the
+    algorithm's own, filled in here)."""
+
+    def __post_init__(self):
+        # ``--reward-transform default`` becomes the algorithm's recipe at once, so that config.json
+        # records it and a resumed run reads it back unchanged (an unknown --algo is refused later)
+        if self.preprocessing.reward_transform == "default":
+            from qdot import agents
+
+            if self.algo in agents.ALGORITHMS:
+                self.preprocessing = dataclasses.replace(
+                    self.preprocessing, reward_transform=agents.get(self.algo).reward_transform)
 
     def resolved(self, domain: str) -> "RunConfig":
         interval, episodes = EVAL_PROTOCOL.get(domain, EVAL_PROTOCOL["locomotion"])

@@ -73,7 +73,9 @@ DATASETS=$(for e in halfcheetah hopper walker2d; do for k in medium medium-repla
 FIRST=walker2d-medium-expert-d4rl-v5,walker2d-medium-d4rl-v5,hopper-medium-d4rl-v5
 REST=halfcheetah-medium-d4rl-v5,halfcheetah-medium-replay-d4rl-v5,halfcheetah-medium-expert-d4rl-v5,hopper-medium-replay-d4rl-v5,hopper-medium-expert-d4rl-v5,walker2d-medium-replay-d4rl-v5
 # every run's qdot train options after the sweep's bare `--`: D4RL's scale and 10 episodes per
-# evaluation; each part adds its --eval-interval (and CQL its --warmup-steps)
+# evaluation; each part adds its --eval-interval (and CQL its --warmup-steps, and the raw rewards of
+# CQL's code: qdot's default since 2026-12-24, given by name for the worktree at 0aaf44d, whose
+# default for every algorithm was IQL's scaling)
 TRAIN=(--ref-scale d4rl --eval-episodes 10)
 
 # pins DATASETS: the comma-separated datasets of DATASETS that may train here (data_pins.py: each
@@ -151,7 +153,7 @@ for part in $PARTS; do
     advw) for ds in ${DATASETS//,/ }; do sweep 0,1,2 100000 --algos advw --datasets "$ds" --root "$ROOT/runs" \
       -- "${TRAIN[@]}" --eval-interval 5000; done ;;
     tier3) sweep 0,1,2 100000 --algos cql --datasets "$DATASETS" --root "$ROOT/runs" \
-        -- "${TRAIN[@]}" --eval-interval 5000 --warmup-steps 0
+        -- "${TRAIN[@]}" --eval-interval 5000 --warmup-steps 0 --reward-transform none
       sweep 0,1,2 100000 --algos dt --datasets "$DATASETS" --root "$ROOT/runs" \
         -- "${TRAIN[@]}" --eval-interval 5000 ;;
     tier4) sweep 0,1,2 1000000 --algos iql,qdot --datasets hopper-medium-d4rl-v5 --root "$ROOT/runs_1m" \
@@ -163,7 +165,7 @@ for part in $PARTS; do
     cqldt) for s in $(echo "${SEEDS:-0,1,2}" | tr , ' '); do
         for ds in hopper-medium-d4rl-v5 walker2d-medium-replay-d4rl-v5; do
           SEEDS=$s sweep "$s" 100000 --algos cql --datasets "$ds" --root "$ROOT/runs" \
-            -- "${TRAIN[@]}" --eval-interval 5000 --warmup-steps 0
+            -- "${TRAIN[@]}" --eval-interval 5000 --warmup-steps 0 --reward-transform none
           peer cql "$ds" "$s"
           SEEDS=$s sweep "$s" 100000 --algos dt --datasets "$ds" --root "$ROOT/runs" \
             -- "${TRAIN[@]}" --eval-interval 5000

@@ -145,6 +145,37 @@ def test_preprocessing_flags_reach_the_training_data(tmp_path, data_dir):
     np.testing.assert_array_equal(t.next_observations, d["observations"][[i + 1 for i in keep]])
 
 
+@pytest.mark.fast
+def test_the_reward_transform_defaults_to_each_algorithms_own(tmp_path, data_dir):
+    """--reward-transform default is the algorithm's reference code's: TD3+BC and CQL train on raw
+    locomotion rewards, the IQL family on IQL's scaled ones. config.json records the recipe, and a run
+    recorded with ``auto`` (before the default existed) reads back ``auto``."""
+    from qdot.training.config import RunConfig
+    from qdot.training.rundir import run_config_from_dict
+    from qdot.training.run import open_dataset
+
+    p = tmp_path / "h.hdf5"
+    d = write_d4rl(p, n=200, episode_len=50, attrs={"env_id": "Hopper-v5"})
+    keep = [i for i in range(199) if not d["timeouts"][i]]
+    raw = d["rewards"][keep]
+    rets = [raw[a:b].sum() for a, b in ((0, 49), (49, 98), (98, 147), (147, 196))]
+    scaled = raw * 1000 / (max(rets) - min(rets))
+    expected = {"td3bc": ("td3bc", raw), "cql": ("cql", raw), "iql": ("auto", scaled), "qdot": ("auto", scaled),
+                "advw": ("auto", scaled)}
+    for algo, (recipe, rewards) in expected.items():
+        run = parse_train(["--algo", algo, "--dataset", str(p)])[0]
+        assert run.preprocessing.reward_transform == recipe, algo
+        np.testing.assert_allclose(open_dataset(run).transitions.rewards, rewards, rtol=1e-5, err_msg=algo)
+        assert RunConfig(algo=algo).preprocessing.reward_transform == recipe  # the Python API: the same
+    forced = parse_train(["--algo", "cql", "--dataset", str(p), "--reward-transform", "auto"])[0]
+    np.testing.assert_allclose(open_dataset(forced).transitions.rewards, scaled, rtol=1e-5)
+    named = parse_train(["--algo", "cql", "--dataset", str(p), "--reward-transform", "default"])[0]
+    assert named.preprocessing.reward_transform == "cql"
+    old = run_config_from_dict({"algo": "td3bc", "dataset": str(p), "preprocessing": {"reward_transform": "auto"}})
+    assert old.preprocessing.reward_transform == "auto"
+    np.testing.assert_allclose(open_dataset(old).transitions.rewards, scaled, rtol=1e-5)
+
+
 @pytest.mark.slow
 def test_data_make_minari_arrow_into_the_data_folder(tmp_path, monkeypatch, capsys):
     """--format minari-arrow writes Minari's Arrow format; with no $MINARI_DATASETS_PATH the dataset

@@ -69,3 +69,28 @@ def test_runs_differing_only_in_how_they_ran_share_a_cell(tmp_path):
     keys = setting(find_runs([tmp_path / "a"])[0])
     assert keys["agent.alpha"] == 5.0 and keys["run.steps"] == 100 and keys["agent.hidden_dims"] == [8, 8]
     assert not any(k.split(".", 1)[1] in ("seed", "workdir", "steps_per_call", "seed_layout") for k in keys)
+
+
+def _with_rewards(d, transform, domain="locomotion"):
+    cfg = json.loads((d / "config.json").read_text())
+    cfg["run"]["preprocessing"] = {"reward_transform": transform}
+    cfg["data"]["domain"] = domain
+    (d / "config.json").write_text(json.dumps(cfg))
+    return d
+
+
+def test_a_reward_recipe_is_the_transform_it_applies_in_the_runs_domain(tmp_path):
+    """CQL's recipe and ``none`` train on the same rewards on locomotion data, so their seeds are one
+    cell; IQL's ``auto`` and TD3+BC's recipe do not, so they are refused as two settings."""
+    _with_rewards(_run(tmp_path / "a", "x", 0, 40.0), "cql")
+    _with_rewards(_run(tmp_path / "a", "y", 1, 50.0), "none")
+    assert len(by_cell(find_runs([tmp_path / "a"]))[("hopper-medium-v5", "qdot")]) == 2
+    _with_rewards(_run(tmp_path / "b", "x", 0, 40.0), "auto")
+    _with_rewards(_run(tmp_path / "b", "y", 1, 50.0), "td3bc")
+    with pytest.raises(DataError, match=r"run.preprocessing.reward_transform 'locomotion_scale' against 'none'"):
+        by_cell(find_runs([tmp_path / "b"]))
+    # on AntMaze data the same two recipes apply the same shift: one cell
+    _with_rewards(_run(tmp_path / "c", "x", 0, 40.0), "auto", "antmaze")
+    _with_rewards(_run(tmp_path / "c", "y", 1, 50.0), "td3bc", "antmaze")
+    assert len(by_cell(find_runs([tmp_path / "c"]))[("hopper-medium-v5", "qdot")]) == 2
+    assert setting(find_runs([tmp_path / "c" / "x"])[0])["run.preprocessing.reward_transform"] == "antmaze_shift"
