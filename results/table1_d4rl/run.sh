@@ -25,6 +25,9 @@
 #           seeds 0-2, into runs_1m/ (6 runs, ~17 core-h)
 #   alpha   Q-DOT's alpha ablation (alpha = 1, 5, 20, 100) on hopper-medium, seeds 0-2, into alpha/
 #           (12 runs, ~4.4 core-h)
+#   rewards TD3+BC on the raw rewards of its own code (--reward-transform none, qdot's default for
+#           TD3+BC since 2026-12-24) on the three tier-1a datasets, seeds 0-2, into rewards/: the
+#           other side of the TD3+BC column, which trained on IQL's scaled rewards (9 runs, ~2 core-h)
 #   peers   d3rlpy's IQL, TD3+BC and CQL (benchmarks/peers/d3rlpy_scores.py, PEER_PY: the peer venv's
 #           Python, default .venv-d3rlpy) on the three tier-1a datasets, seed 0, 100k steps, into
 #           reference/<algo>-d3rlpy/<dataset>-s0.jsonl; a complete file is skipped, an incomplete one
@@ -135,8 +138,8 @@ peer() {
   "${cmd[@]}" || FAILED=1  # resumes from "$out.ckpt" when there is one
 }
 for part in $PARTS; do  # refuse an unknown part before anything runs
-  case $part in tier1a|tier1b|tier2|advw|tier3|tier4|alpha|peers|cqldt) ;;
-    *) echo "run.sh: PARTS: unknown part '$part' (expected tier1a, tier1b, tier2, advw, tier3, tier4, alpha, peers or cqldt)" >&2; exit 2 ;;
+  case $part in tier1a|tier1b|tier2|advw|tier3|tier4|alpha|rewards|peers|cqldt) ;;
+    *) echo "run.sh: PARTS: unknown part '$part' (expected tier1a, tier1b, tier2, advw, tier3, tier4, alpha, rewards, peers or cqldt)" >&2; exit 2 ;;
   esac
 done
 FAILED=0
@@ -160,6 +163,8 @@ for part in $PARTS; do
       -- "${TRAIN[@]}" --eval-interval 10000 ;;
     alpha) sweep 0,1,2 100000 --algos qdot --datasets hopper-medium-d4rl-v5 --grid alpha=1,5,20,100 \
       --root "$ROOT/alpha" -- "${TRAIN[@]}" --eval-interval 5000 ;;
+    rewards) sweep 0,1,2 100000 --algos td3bc --datasets "$FIRST" --root "$ROOT/rewards" \
+      -- "${TRAIN[@]}" --eval-interval 5000 --reward-transform none ;;
     peers) for algo in $PEER_ALGOS; do for ds in $(echo "${PEER_DATASETS:-$FIRST}" | tr , ' '); do
         for s in $(echo "$PEER_SEEDS" | tr , ' '); do peer "$algo" "$ds" "$s"; done; done; done ;;
     cqldt) for s in $(echo "${SEEDS:-0,1,2}" | tr , ' '); do

@@ -379,8 +379,8 @@ def test_run_sh_parts_parse_refuse_and_peers_skip_complete_files(tmp_path):
     bad = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "tier1a bogus"}, capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stdout == ""
     assert bad.stderr.strip().splitlines() == [
-        "run.sh: PARTS: unknown part 'bogus' (expected tier1a, tier1b, tier2, advw, tier3, tier4, alpha, peers or "
-        "cqldt)"]
+        "run.sh: PARTS: unknown part 'bogus' (expected tier1a, tier1b, tier2, advw, tier3, tier4, alpha, rewards, "
+        "peers or cqldt)"]
     ref = tmp_path / "t" / "reference"
     (ref / "iql-d3rlpy").mkdir(parents=True)
     (ref / "iql-d3rlpy" / f"{WM}-s0.jsonl").write_text('{"algo": "iql"}\n{"step": 100000, "return": 1.0}\n')
@@ -466,6 +466,11 @@ def test_run_sh_parts_parse_refuse_and_peers_skip_complete_files(tmp_path):
     tier = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "tier4", "DRY": "1"}, capture_output=True, text=True)
     assert tier.returncode == 0, tier.stderr
     assert tier.stdout.startswith(f"parsed: 6 runs, 0 done, under {tmp_path}/t/runs_1m")
+    # rewards: TD3+BC on the raw rewards, the tier-1a rows x 3 seeds, in a root of its own
+    rew = subprocess.run(["bash", str(sh)], env=env | {"PARTS": "rewards", "DRY": "1"}, capture_output=True, text=True)
+    assert rew.returncode == 0, rew.stderr
+    assert rew.stdout.startswith(f"parsed: 9 runs, 0 done, under {tmp_path}/t/rewards")
+    assert "--algo td3bc" in rew.stdout and rew.stdout.rstrip().endswith("--reward-transform none")
 
 
 def _curve(middle: float, late: float) -> list[float]:
