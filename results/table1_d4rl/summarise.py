@@ -323,6 +323,29 @@ def alpha_summary(alpha_root: Path) -> dict:
     return {f"{a:g}": {m: base().spread([x[m] for x in v]) for m, _ in METRICS} for a, v in sorted(groups.items())}
 
 
+def rewards_comparison(t: dict, t_raw: dict) -> dict:
+    """TD3+BC on the raw rewards of its code (rewards/) minus TD3+BC on IQL's scaled rewards (the
+    table's column, runs/), paired by dataset and seed: per dataset and over the datasets with a
+    pair, each with its CI, p-value and verdict (the choice's two sides, measured)."""
+    merged = {"cells": dict(t["cells"]), "seeds": dict(t["seeds"])}
+    for (d, a), c in t_raw["cells"].items():
+        if a == "td3bc":
+            merged["cells"][(d, "td3bc_raw")], merged["seeds"][(d, "td3bc_raw")] = c, t_raw["seeds"][(d, a)]
+    per, strata = {}, {m: [] for m, _ in METRICS}
+    for d in DATASETS:
+        if not (pairs := paired_diffs(merged, d, "td3bc_raw", "td3bc")):
+            continue
+        per[d] = {"seeds": list(pairs)}
+        for m, _ in METRICS:
+            x = [p[m] for p in pairs.values()]
+            strata[m].append(x)
+            per[d][m] = _paired([x], "raw", "scaled") | {"diffs": x}
+    out = {"per_dataset": per}
+    if per:
+        out["total"] = {"datasets": list(per)} | {m: _paired(strata[m], "raw", "scaled") for m, _ in METRICS}
+    return out
+
+
 def transport_runs(root: Path) -> list[Path]:
     """The finished Q-DOT runs on medium-replay, seed 0, whose checkpoint is kept (commit_finished.sh)."""
     return sorted(p.parent for p in root.glob("qdot/*-medium-replay-d4rl-v5/default/s0/checkpoint.msgpack")
@@ -611,8 +634,8 @@ def summary(root: Path = HERE, transport: bool = True, rliable: bool = True,
     ``collect`` gives them), from the run directories under ``root`` and, for the comparison with the
     old table, under ``old_root`` (default: ``table1/runs`` beside ``root``, i.e. OLD_RUNS)."""
     old_root = Path(root).parent / "table1" / "runs" if old_root is None else Path(old_root)
-    runs, r1m, alpha = root / "runs", root / "runs_1m", root / "alpha"
-    scoring = check_scales([runs, r1m, alpha])
+    runs, r1m, alpha, rewards = root / "runs", root / "runs_1m", root / "alpha", root / "rewards"
+    scoring = check_scales([runs, r1m, alpha, rewards])
     t, t1m = base().collect(runs), base(STEPS_1M).collect(r1m)
     commits = {"runs": t["commits"], "runs_1m": t1m["commits"],
                "alpha": sorted({r.final.get("commit", "?") for r in base().finished(alpha)})}
@@ -623,6 +646,7 @@ def summary(root: Path = HERE, transport: bool = True, rliable: bool = True,
             "qdot_minus_iql": qdot_minus_iql(t),
             "rliable": rliable_summary(runs) if rliable else None,
             "tier4": tier4(t, t1m), "alpha": alpha_summary(alpha),
+            "td3bc_rewards": rewards_comparison(t, base().collect(rewards)),
             "transport": [base().transport_stats(d) for d in transport_runs(runs)] if transport else [],
             "trends": trends(runs), "shared_critic": shared_critic(runs, r1m), "schedule_pairs": schedule_pairs(runs, r1m),
             "core_hours": core_hours(runs, r1m, alpha), "data_files": data_files([runs, r1m, alpha]),
@@ -786,6 +810,19 @@ def render_sections(s: dict) -> str:
         out += [f"| {a} | {v['final']['seeds']} | {v['final']['mean']:.1f} ± {v['final']['stderr']:.1f} | "
                 f"{v['last3']['mean']:.1f} ± {v['last3']['stderr']:.1f} |" for a, v in s["alpha"].items()]
         out.append("")
+    rw = s.get("td3bc_rewards") or {}
+    if rw.get("per_dataset"):
+        out += ["### TD3+BC's rewards: raw (its code's, rewards/) minus IQL's scaled (the table's column)", "",
+                "| dataset | seeds | final: raw − scaled [95% CI] | p | final | last three [95% CI] | p | last three |",
+                "|---|---|---|---|---|---|---|---|"]
+        rows = list(rw["per_dataset"].items()) + ([(f"**total** ({len(rw['total']['datasets'])} datasets)",
+                                                     rw["total"] | {"seeds": []})] if "total" in rw else [])
+        for d, v in rows:
+            out.append(f"| {d} | {','.join(map(str, v['seeds']))} | " + " | ".join(
+                f"{_f(v[m]['diff'], True)} {_ci(v[m]['ci'])} | {_p(v[m]['sign_flip'])} | {v[m]['verdict']}"
+                for m, _ in METRICS) + " |")
+        out += ["", "The same code, data, steps and seeds; only `--reward-transform` differs (`none` against "
+                    "`auto`, IQL's x 1000 / (max − min trajectory return)). The statistics as for Q-DOT − IQL.", ""]
     if s["transport"]:
         out += ["### transport of low-return trajectories (Q-DOT, medium-replay, seed 0)", "",
                 "| dataset | trajectories | Pearson r (return, mean ‖a − T(s, a)‖) | distance: lowest quarter | "

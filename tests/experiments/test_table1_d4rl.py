@@ -288,6 +288,30 @@ def test_tier4_alpha_peers_and_empty_columns(S, tmp_path):
 
 
 @pytest.mark.fast
+def test_td3bc_rewards_raw_minus_scaled_by_hand(S, tmp_path):
+    """rewards/ (TD3+BC on raw rewards) minus runs/ (the table's TD3+BC), paired by dataset and seed:
+    a seed only one side has is left out; per dataset the mean difference, in total their sum."""
+    for seed, (raw, scaled) in enumerate([(50.0, 40.0), (60.0, 45.0), (55.0, 50.0)]):
+        _run(tmp_path / "rewards", "td3bc", HM, seed, [0.0, raw, raw, raw])
+        _run(tmp_path / "runs", "td3bc", HM, seed, [0.0, scaled, scaled, scaled + 3.0])
+    _run(tmp_path / "runs", "td3bc", WM, 0, [70.0])
+    _run(tmp_path / "rewards", "td3bc", WM, 0, [64.0])
+    _run(tmp_path / "rewards", "td3bc", WM, 1, [99.0])  # no scaled seed 1: unpaired
+    s, _ = S.summary(tmp_path, transport=False, rliable=False, old_root=tmp_path / "nowhere")
+    rw = s["td3bc_rewards"]
+    assert rw["per_dataset"][HM]["final"]["diffs"] == [7.0, 12.0, 2.0]
+    assert rw["per_dataset"][HM]["last3"]["diffs"] == [pytest.approx(9.0), pytest.approx(14.0), pytest.approx(4.0)]
+    assert rw["per_dataset"][HM]["final"]["sign_flip"]["p"] == 0.25  # 3 pairs of one sign: 2 / 8
+    assert rw["per_dataset"][HM]["final"]["verdict"] == "not separable"
+    assert rw["per_dataset"][WM]["seeds"] == [0] and rw["per_dataset"][WM]["final"]["diffs"] == [-6.0]
+    assert rw["total"]["final"]["diff"] == pytest.approx(7.0 - 6.0)
+    md = S.render_sections(s)
+    assert "### TD3+BC's rewards: raw" in md and f"| {HM} | 0,1,2 | +7.0 [" in md
+    # the table's TD3+BC column is the scaled runs alone
+    assert s["cells"][f"{HM}|td3bc"]["final"]["mean"] == pytest.approx(48.0)  # 43, 48, 53
+
+
+@pytest.mark.fast
 def test_mixed_or_non_d4rl_scales_are_refused(S, tmp_path, capsys):
     _run(tmp_path / "runs", "iql", HM, 0, [30.0])
     _run(tmp_path / "runs", "qdot", HM, 0, [40.0], scale="dataset")
