@@ -1,6 +1,6 @@
 #!/bin/bash
 # Commit the finished runs of Table 1 on the D4RL-matched data (directories with final.json under
-# runs/, runs_1m/ and alpha/), leaving other staged changes alone (the commit names its paths).
+# runs/, runs_1m/, alpha/ and rewards/), leaving other staged changes alone (the commit names its paths).
 # Checkpoints are kept only where a figure reads them: Q-DOT on the medium-replay datasets, seed 0
 # (transport.png); the others are deleted once their run has finished (final.json: the sweep skips
 # it). Unfinished runs stay out of git (.gitignore here) and are left to the sweep, unless
@@ -16,7 +16,7 @@ drop() {
   rm -f "$1"
   if git ls-files --error-unmatch "$1" >/dev/null 2>&1; then git rm -q --cached "$1"; paths+=("$1"); fi
 }
-for f in $(find $R/runs $R/runs_1m $R/alpha -name final.json 2>/dev/null | sort); do
+for f in $(find $R/runs $R/runs_1m $R/alpha $R/rewards -name final.json 2>/dev/null | sort); do
   d=$(dirname "$f")
   if ! git ls-files --error-unmatch "$d/final.json" >/dev/null 2>&1; then
     case "$d" in

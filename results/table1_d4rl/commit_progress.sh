@@ -1,7 +1,7 @@
 #!/bin/bash
 # Commit the unfinished runs of Table 1 on the D4RL-matched data as they stand, checkpoint included,
 # so that a session on a fresh machine (a new checkout holds only what was committed) resumes them
-# instead of starting again: a run directory under runs/, runs_1m/ or alpha/ with checkpoint.msgpack
+# instead of starting again: a run directory under runs/, runs_1m/, alpha/ or rewards/ with checkpoint.msgpack
 # and no final.json, and a peer's incomplete file (reference/<algo>-<peer>/<dataset>-s<seed>.jsonl)
 # with its <file>.ckpt. Both resume bit-identically from what is committed (the sweep resumes a run
 # from its checkpoint, d3rlpy_scores.py a peer from its .ckpt); lines written after the checkpoint
@@ -12,7 +12,7 @@ cd "$(dirname "$0")/../.."
 R=results/table1_d4rl
 paths=()
 names=()
-for c in $(find $R/runs $R/runs_1m $R/alpha -name checkpoint.msgpack 2>/dev/null | sort); do
+for c in $(find $R/runs $R/runs_1m $R/alpha $R/rewards -name checkpoint.msgpack 2>/dev/null | sort); do
   d=$(dirname "$c")
   [ -e "$d/final.json" ] && continue
   for x in "$d"/*; do paths+=("$x"); done

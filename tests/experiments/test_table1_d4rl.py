@@ -602,8 +602,8 @@ def test_commit_finished_commits_finished_runs_and_complete_peers(tmp_path):
     git = lambda *a: subprocess.run(["git", "-C", str(repo), *a], env=env, capture_output=True, text=True)  # noqa: E731
     git("init", "-q")
 
-    def run_dir(rel, final):
-        d = R / "runs" / rel
+    def run_dir(rel, final, root="runs"):
+        d = R / root / rel
         d.mkdir(parents=True)
         (d / "config.json").write_text("{}")
         (d / "checkpoint.msgpack").write_bytes(b"x")
@@ -614,6 +614,7 @@ def test_commit_finished_commits_finished_runs_and_complete_peers(tmp_path):
     done, kept, unfinished = (run_dir(f"iql/{HM}/default/s0", True),
                               run_dir("qdot/hopper-medium-replay-d4rl-v5/default/s0", True),
                               run_dir(f"iql/{HM}/default/s1", False))
+    raw = run_dir(f"td3bc/{HM}/default/s0", True, "rewards")  # the rewards part's root too
     ref = R / "reference"
     (ref / "iql-d3rlpy").mkdir(parents=True)
     (ref / "td3bc-d3rlpy").mkdir(parents=True)
@@ -627,11 +628,14 @@ def test_commit_finished_commits_finished_runs_and_complete_peers(tmp_path):
     tracked = set(git("ls-files").stdout.split())
     rel = lambda p: str(p.relative_to(repo))  # noqa: E731
     assert tracked == {rel(done / "config.json"), rel(done / "final.json"), rel(kept / "config.json"),
-                       rel(kept / "final.json"), rel(kept / "checkpoint.msgpack"), rel(complete)}
+                       rel(kept / "final.json"), rel(kept / "checkpoint.msgpack"), rel(complete),
+                       rel(raw / "config.json"), rel(raw / "final.json")}
     assert not (done / "checkpoint.msgpack").exists() and (unfinished / "checkpoint.msgpack").exists()
+    assert not (raw / "checkpoint.msgpack").exists()
     assert not Path(str(complete) + ".ckpt").exists() and Path(str(partial) + ".ckpt").exists()
     msg = git("log", "-1", "--format=%s").stdout
-    assert f"runs/iql/{HM}:s0" in msg and f"reference/iql-d3rlpy/{HM}-s0.jsonl" in msg and "td3bc" not in msg
+    assert f"runs/iql/{HM}:s0" in msg and f"reference/iql-d3rlpy/{HM}-s0.jsonl" in msg and "td3bc-d3rlpy" not in msg
+    assert f"rewards/td3bc/{HM}:s0" in msg
     again = subprocess.run(["bash", str(R / "commit_finished.sh")], env=env, capture_output=True, text=True)
     assert again.stdout.strip() == "nothing new"
 
@@ -661,6 +665,10 @@ def test_commit_progress_commits_unfinished_runs_for_a_fresh_checkout(tmp_path):
     (run / "config.json").write_text("{}")
     (run / "checkpoint.msgpack").write_bytes(b"x")
     (run / "evaluations.jsonl").write_text('{"step": 10000}\n{"step": 20000}\n')
+    raw = R / "rewards" / "td3bc" / HM / "default" / "s1"  # the rewards part's root too
+    raw.mkdir(parents=True)
+    (raw / "checkpoint.msgpack").write_bytes(b"r")
+    (raw / "evaluations.jsonl").write_text('{"step": 5000}\n')
     done = R / "runs" / "iql" / HM / "default" / "s0"  # finished: not commit_progress's
     done.mkdir(parents=True)
     (done / "checkpoint.msgpack").write_bytes(b"y")
@@ -673,8 +681,10 @@ def test_commit_progress_commits_unfinished_runs_for_a_fresh_checkout(tmp_path):
     assert out.returncode == 0, out.stderr
     tracked = set(git("ls-files").stdout.split())
     assert tracked == {rel(run / "config.json"), rel(run / "checkpoint.msgpack"), rel(run / "evaluations.jsonl"),
-                       rel(peer), rel(peer) + ".ckpt"}
+                       rel(peer), rel(peer) + ".ckpt", rel(raw / "checkpoint.msgpack"), rel(raw / "evaluations.jsonl")}
     msg = git("log", "-1", "--format=%s").stdout
+    assert f"rewards/td3bc/{HM}:s1@5000" in msg
+    (raw / "final.json").write_text("{}")  # finished before the others: left to commit_finished.sh
     assert f"runs_1m/qdot/{HM}:s0@20000" in msg and f"iql-d3rlpy/{HM}-s1.jsonl@5" in msg and "runs/iql" not in msg
     assert sh("commit_progress.sh").stdout.strip() == "nothing new in progress"
     (run / "checkpoint.msgpack").write_bytes(b"x2")  # trained on: committed again
