@@ -183,19 +183,28 @@ def _paired(strata: list, a: str = "Q-DOT", b: str = "IQL") -> dict:
             "verdict": verdict(ci, a, b, p=sf["p"])}
 
 
-def qdot_minus_iql(t: dict, datasets=DATASETS, paper: bool = True) -> dict:
-    """Q-DOT − IQL per dataset (the mean of the per-seed differences) and in total (the sum of those
-    means, over the datasets with a pair), each with its CI, p-value and verdict."""
+def paired_by_dataset(t: dict, a: str, b: str, names: tuple, datasets=DATASETS) -> tuple[dict, dict]:
+    """Column ``a`` − column ``b`` of ``t`` per dataset (the mean of the per-seed differences, with its
+    CI, p-value and verdict under ``names``), and per metric the strata of the total."""
     per, strata = {}, {m: [] for m, _ in METRICS}
-    for i, d in enumerate(DATASETS):
-        if d not in datasets or not (pairs := paired_diffs(t, d)):
+    for d in DATASETS:
+        if d not in datasets or not (pairs := paired_diffs(t, d, a, b)):
             continue
         per[d] = {"seeds": list(pairs), "complete": len(pairs) >= SEEDS}
         for m, _ in METRICS:
             x = [p[m] for p in pairs.values()]
             strata[m].append(x)
-            per[d][m] = _paired([x]) | {"diffs": x}
-        if paper:
+            per[d][m] = _paired([x], *names) | {"diffs": x}
+    return per, strata
+
+
+def qdot_minus_iql(t: dict, datasets=DATASETS, paper: bool = True) -> dict:
+    """Q-DOT − IQL per dataset (the mean of the per-seed differences) and in total (the sum of those
+    means, over the datasets with a pair), each with its CI, p-value and verdict."""
+    per, strata = paired_by_dataset(t, "qdot", "iql", ("Q-DOT", "IQL"), datasets)
+    if paper:
+        for d in per:
+            i = DATASETS.index(d)
             per[d]["paper"] = round(PAPER["qdot"][i] - PAPER["iql"][i], 1)
     out = {"per_dataset": per, "bootstrap": {"reps": BOOT_REPS, "seed": BOOT_SEED, "method": "percentile",
                                              "stratified_by": "dataset"}}
@@ -331,15 +340,7 @@ def rewards_comparison(t: dict, t_raw: dict) -> dict:
     for (d, a), c in t_raw["cells"].items():
         if a == "td3bc":
             merged["cells"][(d, "td3bc_raw")], merged["seeds"][(d, "td3bc_raw")] = c, t_raw["seeds"][(d, a)]
-    per, strata = {}, {m: [] for m, _ in METRICS}
-    for d in DATASETS:
-        if not (pairs := paired_diffs(merged, d, "td3bc_raw", "td3bc")):
-            continue
-        per[d] = {"seeds": list(pairs)}
-        for m, _ in METRICS:
-            x = [p[m] for p in pairs.values()]
-            strata[m].append(x)
-            per[d][m] = _paired([x], "raw", "scaled") | {"diffs": x}
+    per, strata = paired_by_dataset(merged, "td3bc_raw", "td3bc", ("raw", "scaled"))
     out = {"per_dataset": per}
     if per:
         out["total"] = {"datasets": list(per)} | {m: _paired(strata[m], "raw", "scaled") for m, _ in METRICS}
@@ -714,6 +715,12 @@ def _p(sf: dict) -> str:
     return f"{sf['p']:.3g} ({'exact' if sf['method'] == 'exact' else 'MC'}, {sf['pairs']} pairs)"
 
 
+def _paired_cells(v: dict) -> str:
+    """A paired row's cells for both metrics: difference [CI] | p | verdict."""
+    return " | ".join(f"{_f(v[m]['diff'], True)} {_ci(v[m]['ci'])} | {_p(v[m]['sign_flip'])} | {v[m]['verdict']}"
+                      for m, _ in METRICS)
+
+
 def render_sections(s: dict) -> str:
     """Markdown of the statistics, tier 4, the ablation, transport, core-hours, commits and peers."""
     out = []
@@ -722,14 +729,11 @@ def render_sections(s: dict) -> str:
             "| dataset | seeds | final: Q-DOT − IQL [95% CI] | p | final | last three [95% CI] | p | last three | paper |",
             "|---|---|---|---|---|---|---|---|---|"]
     for d, v in g["per_dataset"].items():
-        out.append(f"| {d} | {','.join(map(str, v['seeds']))} | " + " | ".join(
-            f"{_f(v[m]['diff'], True)} {_ci(v[m]['ci'])} | {_p(v[m]['sign_flip'])} | {v[m]['verdict']}"
-            for m, _ in METRICS) + f" | {_f(v['paper'], True)} |")
+        out.append(f"| {d} | {','.join(map(str, v['seeds']))} | " + _paired_cells(v) + f" | {_f(v['paper'], True)} |")
     if "total" in g:
         v = g["total"]
         out.append(f"| **total** ({len(v['datasets'])} datasets{'' if v['complete'] else ', incomplete'}) | | "
-                   + " | ".join(f"{_f(v[m]['diff'], True)} {_ci(v[m]['ci'])} | {_p(v[m]['sign_flip'])} | "
-                                f"{v[m]['verdict']}" for m, _ in METRICS) + f" | {_f(v['paper'], True)} |")
+                   + _paired_cells(v) + f" | {_f(v['paper'], True)} |")
     b = g["bootstrap"]
     out += ["", f"Per dataset the mean of the per-seed differences; the total is their sum over the datasets "
                 f"listed. 95% CI: percentile bootstrap, seeds resampled within each dataset ({b['reps']} resamples, "
@@ -795,9 +799,7 @@ def render_sections(s: dict) -> str:
     for name in ("100k", "1m"):
         v = t4[f"qdot_minus_iql_{name}"]
         out.append(f"| {name.upper()} | – | no pair yet | | | | | |" if v is None else
-                   f"| {name.upper()} | {','.join(map(str, v['seeds']))} | " + " | ".join(
-                       f"{_f(v[m]['diff'], True)} {_ci(v[m]['ci'])} | {_p(v[m]['sign_flip'])} | {v[m]['verdict']}"
-                       for m, _ in METRICS) + " |")
+                   f"| {name.upper()} | {','.join(map(str, v['seeds']))} | " + _paired_cells(v) + " |")
     out += [f"| paper (1M, hopper-medium-v2) | | {_f(t4['paper_qdot_minus_iql'], True)} | | | | | |", ""]
     if t4["cells_1m"]:
         out += ["| column (1M steps) | seeds | final | last three (980k, 990k, 1M) |", "|---|---|---|---|"]
@@ -818,9 +820,7 @@ def render_sections(s: dict) -> str:
         rows = list(rw["per_dataset"].items()) + ([(f"**total** ({len(rw['total']['datasets'])} datasets)",
                                                      rw["total"] | {"seeds": []})] if "total" in rw else [])
         for d, v in rows:
-            out.append(f"| {d} | {','.join(map(str, v['seeds']))} | " + " | ".join(
-                f"{_f(v[m]['diff'], True)} {_ci(v[m]['ci'])} | {_p(v[m]['sign_flip'])} | {v[m]['verdict']}"
-                for m, _ in METRICS) + " |")
+            out.append(f"| {d} | {','.join(map(str, v['seeds']))} | " + _paired_cells(v) + " |")
         out += ["", "The same code, data, steps and seeds; only `--reward-transform` differs (`none` against "
                     "`auto`, IQL's x 1000 / (max − min trajectory return)). The statistics as for Q-DOT − IQL.", ""]
     if s["transport"]:
