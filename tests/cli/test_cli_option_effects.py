@@ -146,7 +146,7 @@ def test_preprocessing_flags_reach_the_training_data(tmp_path, data_dir):
 
 
 @pytest.mark.fast
-def test_the_reward_transform_defaults_to_each_algorithms_own(tmp_path, data_dir):
+def test_the_reward_transform_defaults_to_each_algorithms_own(tmp_path, data_dir, capsys):
     """--reward-transform default is the algorithm's reference code's: TD3+BC and CQL train on raw
     locomotion rewards, the IQL family on IQL's scaled ones. config.json records the recipe, and a run
     recorded with ``auto`` (before the default existed) reads back ``auto``."""
@@ -171,6 +171,9 @@ def test_the_reward_transform_defaults_to_each_algorithms_own(tmp_path, data_dir
     np.testing.assert_allclose(open_dataset(forced).transitions.rewards, scaled, rtol=1e-5)
     named = parse_train(["--algo", "cql", "--dataset", str(p), "--reward-transform", "default"])[0]
     assert named.preprocessing.reward_transform == "cql"
+    with pytest.raises(SystemExit):  # `qdot train --help` shows the algorithm's recipe as the default
+        main(["train", "--algo", "cql", "--dataset", str(p), "--help"])
+    assert re.search(r"\(default:\s+cql\)", capsys.readouterr().out)
     old = run_config_from_dict({"algo": "td3bc", "dataset": str(p), "preprocessing": {"reward_transform": "auto"}})
     assert old.preprocessing.reward_transform == "auto"
     np.testing.assert_allclose(open_dataset(old).transitions.rewards, scaled, rtol=1e-5)
