@@ -55,10 +55,16 @@ def without_warmup(src: Path, dst: Path, warmup: int) -> dict:
     from qdot.behaviour.make import write_d4rl_file
 
     with h5py.File(src, "r") as f:
+        rows = len(f["terminals"])
         cut = first_episode_at_or_after(np.asarray(f["terminals"]), np.asarray(f["timeouts"]), warmup)
         arrays = {}
-        f.visititems(lambda name, obj: arrays.__setitem__(name, np.asarray(obj)[cut:])
-                     if isinstance(obj, h5py.Dataset) else None)
+
+        def keep(name, obj):  # per-row arrays from the cut on; anything else (metadata/*) whole
+            if isinstance(obj, h5py.Dataset):
+                x = np.asarray(obj)
+                arrays[name] = x[cut:] if x.ndim and len(x) == rows else x
+
+        f.visititems(keep)
         attrs = dict(f.attrs)
     n = len(arrays["terminals"])
     attrs.update(dataset_id=str(attrs.get("dataset_id", src.stem)) + SUFFIX, size=np.int64(n),
@@ -74,8 +80,11 @@ def _scores(run: Path):
 
 
 def bc_runs(root: Path, name: str) -> dict:
-    """{seed dir: {'final', 'last3'}} of the finished BC runs of ``name`` under ``root``."""
-    return {d.name: _scores(d) for d in sorted((root / "bc" / name / "default").glob("s*"))
+    """{seed dir: {'final', 'last3'}} of the finished BC runs of dataset ``name`` under ``root``: the folder
+    ``bc/<name>``, or for a dataset given by its path, the folder whose name ends in ``<name>.hdf5`` (qdot
+    sweep names a path's folder after the whole path)."""
+    folders = [root / "bc" / name] + sorted((root / "bc").glob(f"*{name}.hdf5"))
+    return {d.name: _scores(d) for f in folders for d in sorted((f / "default").glob("s*"))
             if (d / "final.json").exists()}
 
 
