@@ -1,4 +1,4 @@
-"""The d4rl recipe's medium-replay files without SAC's uniform-random warm-up, and qdot's BC on them.
+"""The d4rl recipe's medium-replay files without SAC's uniform-random warm-up, and qdot's BC (and IQL) on them.
 
     python results/datasets/warmup.py make [--data-dir D]     # writes <data_dir>/derived/<id>-nowarmup.hdf5
     bash results/datasets/warmup.sh                           # qdot sweep: BC on them (results/datasets/warmup/)
@@ -79,11 +79,11 @@ def _scores(run: Path):
     return {"final": ev[-1], "last3": float(np.mean(ev[-3:]))}
 
 
-def bc_runs(root: Path, name: str) -> dict:
-    """{seed dir: {'final', 'last3'}} of the finished BC runs of dataset ``name`` under ``root``: the folder
-    ``bc/<name>``, or for a dataset given by its path, the folder whose name ends in ``<name>.hdf5`` (qdot
-    sweep names a path's folder after the whole path)."""
-    folders = [root / "bc" / name] + sorted((root / "bc").glob(f"*{name}.hdf5"))
+def algo_runs(root: Path, algo: str, name: str) -> dict:
+    """{seed dir: {'final', 'last3'}} of the finished ``algo`` runs of dataset ``name`` under ``root``: the
+    folder ``<algo>/<name>``, or for a dataset given by its path, the folder whose name ends in ``<name>.hdf5``
+    (qdot sweep names a path's folder after the whole path)."""
+    folders = [root / algo / name] + sorted((root / algo).glob(f"*{name}.hdf5"))
     return {d.name: _scores(d) for f in folders for d in sorted((f / "default").glob("s*"))
             if (d / "final.json").exists()}
 
@@ -95,23 +95,30 @@ def _cell(runs: dict) -> str:
     return f"{np.mean(l3):.1f} ({', '.join(f'{x:.1f}' for x in l3)})"
 
 
-def summary(made: dict, paper_bc: dict) -> str:
-    lines = ["# BC on the medium-replay files without SAC's random warm-up", "",
-             "`python results/datasets/warmup.py summary`; runs in `results/datasets/warmup/` (`warmup.sh`: "
+#: The paper's Table 1 on D4RL v2's medium-replay datasets.
+PAPER = {"bc": {"halfcheetah": 36.6, "hopper": 18.1, "walker2d": 26.0},
+         "iql": {"halfcheetah": 44.2, "hopper": 94.7, "walker2d": 73.9}}
+NAMES = {"bc": "BC", "iql": "IQL"}
+
+
+def summary(made: dict, paper: dict = PAPER) -> str:
+    """The table: BC on every row; another algorithm on the rows it was run on without the warm-up."""
+    lines = ["# The medium-replay files without SAC's random warm-up", "",
+             "`python results/datasets/warmup.py summary`; runs in `results/datasets/warmup/runs/` (`warmup.sh`: "
              "100k steps, 10 episodes every 5k, D4RL's scale; each run's config.json has its commit and "
-             "machine). Whole files: `results/table1_d4rl/runs/bc/`. Last three evaluations, mean (seeds).", "",
-             "| row | rows dropped (of) | BC, whole file | BC, without the warm-up | the paper's BC (D4RL v2) |",
-             "|---|---:|---|---|---:|"]
-    for row in ROWS:
-        m = made.get(row, {})
-        dropped = f"{m['rows_dropped']:,} ({m['rows_dropped'] + m['rows']:,})" if m else "—"
-        lines.append(f"| {row} | {dropped} | {_cell(bc_runs(TABLE_RUNS, row))} | "
-                     f"{_cell(bc_runs(RUNS / 'runs', row + SUFFIX))} | {paper_bc[row.split('-')[0]]} |")
+             "machine). Whole files: `results/table1_d4rl/runs/`. Last three evaluations, mean (seeds).", "",
+             "| algorithm | row | rows dropped (of) | whole file | without the warm-up | the paper (D4RL v2) |",
+             "|---|---|---:|---|---|---:|"]
+    for algo in paper:
+        for row in ROWS:
+            without = algo_runs(RUNS / "runs", algo, row + SUFFIX)
+            if algo != "bc" and not without:
+                continue
+            m = made.get(row, {})
+            dropped = f"{m['rows_dropped']:,} ({m['rows_dropped'] + m['rows']:,})" if m else "—"
+            lines.append(f"| {NAMES[algo]} | {row} | {dropped} | {_cell(algo_runs(TABLE_RUNS, algo, row))} | "
+                         f"{_cell(without)} | {paper[algo][row.split('-')[0]]} |")
     return "\n".join(lines) + "\n"
-
-
-#: The paper's BC on D4RL v2's medium-replay datasets (Table 1).
-PAPER_BC = {"halfcheetah": 36.6, "hopper": 18.1, "walker2d": 26.0}
 
 
 def main(argv=None) -> None:
@@ -134,7 +141,7 @@ def main(argv=None) -> None:
         made_file.write_text(json.dumps(made, indent=1))
     else:
         made = json.loads(made_file.read_text()) if made_file.exists() else {}
-        (HERE / "warmup.md").write_text(summary(made, PAPER_BC))
+        (HERE / "warmup.md").write_text(summary(made))
 
 
 if __name__ == "__main__":

@@ -62,6 +62,10 @@ def test_summary_reads_id_and_path_named_run_folders(tmp_path, monkeypatch):
     _run(runs / "runs" / "bc" / f"_root_.qdot_data_derived_{row}-nowarmup.hdf5", 1, [10.0, 20.0, 30.0, 40.0])
     monkeypatch.setattr(w, "TABLE_RUNS", table)
     monkeypatch.setattr(w, "RUNS", runs)
-    text = w.summary({row: {"rows_dropped": 10000, "rows": 110000}}, w.PAPER_BC)
-    assert f"| {row} | 10,000 (120,000) | 3.0 (3.0) | 33.0 (36.0, 30.0) | 36.6 |" in text
-    assert "| hopper-medium-replay-d4rl-v5 | — | — | — | 18.1 |" in text
+    _run(table / "iql" / row, 0, [5.0, 6.0, 7.0])
+    text = w.summary({row: {"rows_dropped": 10000, "rows": 110000}})
+    assert f"| BC | {row} | 10,000 (120,000) | 3.0 (3.0) | 33.0 (36.0, 30.0) | 36.6 |" in text
+    assert "| BC | hopper-medium-replay-d4rl-v5 | — | — | — | 18.1 |" in text
+    assert "| IQL |" not in text  # IQL is listed where it was run without the warm-up
+    _run(runs / "runs" / "iql" / f"x_{row}-nowarmup.hdf5", 0, [40.0, 41.0, 42.0])
+    assert f"| IQL | {row} | 10,000 (120,000) | 6.0 (6.0) | 41.0 (41.0) | 44.2 |" in w.summary({row: {"rows_dropped": 10000, "rows": 110000}})
