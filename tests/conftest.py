@@ -130,32 +130,10 @@ def data_dir(tmp_path, monkeypatch):
     return tmp_path / "qdot-data"
 
 
-#: Test files that run first, longest first (their minutes on the development machine, 2026-12-24). With
-#: ``--dist loadfile`` xdist hands out whole files in collection order, so a long file collected last runs
-#: alone at the end while the other worker idles: the golden hashes' two-minute subprocess
-#: (``test_golden.py``, collected after every folder) did.
-LONG_FILES_FIRST = ("test_golden.py", "experiments/test_experiments.py", "test_export_check.py")
-
-
-def long_files_first(items, tests_dir: Path = Path(__file__).parent):
-    """``items`` reordered in place: those of :data:`LONG_FILES_FIRST` first, in its order; the rest keep theirs."""
-    rank = {name: i for i, name in enumerate(LONG_FILES_FIRST)}
-
-    def key(item):
-        try:
-            return rank.get(Path(item.path).relative_to(tests_dir).as_posix(), len(rank))
-        except ValueError:  # a test outside tests/
-            return len(rank)
-
-    items.sort(key=key)
-
-
 def pytest_collection_modifyitems(config, items):
     """Every test carries a speed marker (a module's ``pytestmark`` default, or its own). The quick
-    set is ``python -m pytest -m "not slow"``: a test marked slow is left out even in a fast module.
-    The long files go first (:func:`long_files_first`)."""
+    set is ``python -m pytest -m "not slow"``: a test marked slow is left out even in a fast module."""
     unmarked = [item.nodeid for item in items
                 if item.get_closest_marker("fast") is None and item.get_closest_marker("slow") is None]
     if unmarked and not config.getoption("collectonly"):
         raise pytest.UsageError(f"tests without a fast/slow marker: {unmarked[:10]}")
-    long_files_first(items)
