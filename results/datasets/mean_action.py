@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from warmup import algo_runs  # results/datasets/warmup.py (beside this script): the reader of the runs' scores
+
 HERE = Path(__file__).parent
 ROOT = HERE.parent.parent
 ENVS = {"Hopper-v5": "hopper", "HalfCheetah-v5": "halfcheetah", "Walker2d-v5": "walker2d"}
@@ -68,13 +70,7 @@ def policy_scores(env_id: str, episodes: int, samples: int) -> dict:
 
 def bc_scores(row: str, runs: Path = ROOT / "results" / "table1_d4rl" / "runs") -> dict | None:
     """qdot's BC on ``row``: final and last-three scores per seed (None when no seed has finished)."""
-    seeds = {}
-    for d in sorted((runs / "bc" / row / "default").glob("s*")):
-        if not (d / "final.json").exists():
-            continue
-        ev = [json.loads(line)["normalized_score"] for line in (d / "evaluations.jsonl").read_text().splitlines()]
-        seeds[d.name] = {"final": ev[-1], "last3": float(np.mean(ev[-3:]))}
-    return seeds or None
+    return algo_runs(runs / "bc" / row, "bc", row) or None
 
 
 def render(results: dict, header: str) -> str:

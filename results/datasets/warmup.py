@@ -74,18 +74,17 @@ def without_warmup(src: Path, dst: Path, warmup: int) -> dict:
     return {"rows_dropped": cut, "rows": n}
 
 
-def _scores(run: Path):
-    ev = [json.loads(line)["normalized_score"] for line in (run / "evaluations.jsonl").read_text().splitlines()]
-    return {"final": ev[-1], "last3": float(np.mean(ev[-3:]))}
+def algo_runs(root: Path, algo: str, dataset: str) -> dict:
+    """{'s<seed>': {'final', 'last3'}} of the finished ``algo`` runs on ``dataset`` (the id their config.json
+    records: a file's ``dataset_id``) under ``root`` (:func:`qdot.experiments.runs.find_runs`)."""
+    from qdot.experiments.runs import find_runs
 
-
-def algo_runs(root: Path, algo: str, name: str) -> dict:
-    """{seed dir: {'final', 'last3'}} of the finished ``algo`` runs of dataset ``name`` under ``root``: the
-    folder ``<algo>/<name>``, or for a dataset given by its path, the folder whose name ends in ``<name>.hdf5``
-    (qdot sweep names a path's folder after the whole path)."""
-    folders = [root / algo / name] + sorted((root / algo).glob(f"*{name}.hdf5"))
-    return {d.name: _scores(d) for f in folders for d in sorted((f / "default").glob("s*"))
-            if (d / "final.json").exists()}
+    out = {}
+    for r in sorted(find_runs([root]), key=lambda r: r.seed):
+        if r.algo == algo and r.dataset == dataset:
+            ev = [e["normalized_score"] for e in r.evaluations]
+            out[f"s{r.seed}"] = {"final": ev[-1], "last3": float(np.mean(ev[-3:]))}
+    return out
 
 
 def _cell(runs: dict) -> str:
@@ -116,7 +115,7 @@ def summary(made: dict, paper: dict = PAPER) -> str:
                 continue
             m = made.get(row, {})
             dropped = f"{m['rows_dropped']:,} ({m['rows_dropped'] + m['rows']:,})" if m else "—"
-            lines.append(f"| {NAMES[algo]} | {row} | {dropped} | {_cell(algo_runs(TABLE_RUNS, algo, row))} | "
+            lines.append(f"| {NAMES[algo]} | {row} | {dropped} | {_cell(algo_runs(TABLE_RUNS / algo / row, algo, row))} | "
                          f"{_cell(without)} | {paper[algo][row.split('-')[0]]} |")
     return "\n".join(lines) + "\n"
 

@@ -39,6 +39,8 @@ def test_mean_action_is_the_expectation_of_the_squashed_gaussian():
 def _run(root, seed, scores, finished=True):
     d = root / "bc" / "hopper-medium-d4rl-v5" / "default" / f"s{seed}"
     d.mkdir(parents=True)
+    (d / "config.json").write_text(json.dumps({"algo": "bc", "run": {"seed": seed},
+                                               "data": {"id": "hopper-medium-d4rl-v5", "domain": "locomotion"}}))
     (d / "evaluations.jsonl").write_text("".join(json.dumps({"normalized_score": s}) + "\n" for s in scores))
     if finished:
         (d / "final.json").write_text("{}")

@@ -46,26 +46,30 @@ def test_the_learning_starts_read_from_the_shipped_policies():
     assert w.learning_starts("HalfCheetah-v5") == 10_000
 
 
-def _run(folder, seed, scores):
+def _run(folder, seed, scores, algo="bc", dataset="halfcheetah-medium-replay-d4rl-v5"):
     d = folder / "default" / f"s{seed}"
     d.mkdir(parents=True)
+    (d / "config.json").write_text(json.dumps({"algo": algo, "run": {"seed": seed},
+                                               "data": {"id": dataset, "domain": "locomotion"}}))
     (d / "evaluations.jsonl").write_text("".join(json.dumps({"normalized_score": s}) + "\n" for s in scores))
     (d / "final.json").write_text("{}")
 
 
 @pytest.mark.fast
-def test_summary_reads_id_and_path_named_run_folders(tmp_path, monkeypatch):
+def test_summary_reads_the_runs_by_their_recorded_dataset_id(tmp_path, monkeypatch):
     table, runs = tmp_path / "table", tmp_path / "warm"
     row = "halfcheetah-medium-replay-d4rl-v5"
     _run(table / "bc" / row, 0, [1.0, 2.0, 3.0, 4.0])
-    _run(runs / "runs" / "bc" / f"_root_.qdot_data_derived_{row}-nowarmup.hdf5", 0, [30.0, 33.0, 36.0, 39.0])
-    _run(runs / "runs" / "bc" / f"_root_.qdot_data_derived_{row}-nowarmup.hdf5", 1, [10.0, 20.0, 30.0, 40.0])
+    _run(runs / "runs" / "bc" / f"_root_.qdot_data_derived_{row}-nowarmup.hdf5", 0, [30.0, 33.0, 36.0, 39.0],
+         dataset=f"{row}-nowarmup")
+    _run(runs / "runs" / "bc" / f"_root_.qdot_data_derived_{row}-nowarmup.hdf5", 1, [10.0, 20.0, 30.0, 40.0],
+         dataset=f"{row}-nowarmup")
     monkeypatch.setattr(w, "TABLE_RUNS", table)
     monkeypatch.setattr(w, "RUNS", runs)
-    _run(table / "iql" / row, 0, [5.0, 6.0, 7.0])
+    _run(table / "iql" / row, 0, [5.0, 6.0, 7.0], algo="iql")
     text = w.summary({row: {"rows_dropped": 10000, "rows": 110000}})
     assert f"| BC | {row} | 10,000 (120,000) | 3.0 (3.0) | 33.0 (36.0, 30.0) | 36.6 |" in text
     assert "| BC | hopper-medium-replay-d4rl-v5 | — | — | — | 18.1 |" in text
     assert "| IQL |" not in text  # IQL is listed where it was run without the warm-up
-    _run(runs / "runs" / "iql" / f"x_{row}-nowarmup.hdf5", 0, [40.0, 41.0, 42.0])
+    _run(runs / "runs" / "iql" / f"x_{row}-nowarmup.hdf5", 0, [40.0, 41.0, 42.0], algo="iql", dataset=f"{row}-nowarmup")
     assert f"| IQL | {row} | 10,000 (120,000) | 6.0 (6.0) | 41.0 (41.0) | 44.2 |" in w.summary({row: {"rows_dropped": 10000, "rows": 110000}})
