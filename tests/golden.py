@@ -4,7 +4,8 @@ generated datasets. Run single-threaded (the layout of the sweeps), in a fresh p
     python tests/golden.py            # print the current hashes as JSON
     python tests/golden.py --update   # rewrite tests/golden.json (only when a change is meant to
                                       # alter the computation; say so in the commit message); the
-                                      # agent hashes of this machine's CPU class only (machine_class)
+                                      # agent hashes of this machine's CPU model (agents_class), and
+                                      # of its class where none is recorded; the other records kept
 
 ``tests/test_golden.py`` compares the current hashes with ``tests/golden.json``: a refactor that
 changes a single bit of any agent's parameters, or of a generated dataset, fails it.
@@ -117,9 +118,29 @@ def machine_class() -> str:
     return cpu_class()
 
 
+def agents_class() -> str:
+    """The key of this machine's agent hashes: its class and its CPU model (``x86_64-avx512/AuthenticAMD-26-2``;
+    ``qdot.training.provenance.cpu_model``), since two models of one class can round differently."""
+    from qdot.training.provenance import cpu_model
+
+    model = cpu_model()
+    return f"{machine_class()}/{model}" if model else machine_class()
+
+
+def expected_agents(golden: dict, key: str, cls: str):
+    """(the record's key, the agent hashes this machine must reproduce): its model's record where one is
+    kept, else its class's (recorded on another model of the class, or before models were told apart);
+    (None, None) when neither is."""
+    agents = golden.get("agents", {})
+    for k in (key, cls):
+        if k in agents:
+            return k, agents[k]
+    return None, None
+
+
 def current() -> dict:
-    return {"machine_class": machine_class(), "agents": agent_hashes(), "datasets": dataset_hashes(),
-            "versions": versions()}
+    return {"machine_class": machine_class(), "agents_class": agents_class(), "agents": agent_hashes(),
+            "datasets": dataset_hashes(), "versions": versions()}
 
 
 def updated(golden: dict, hashes: dict) -> dict:
@@ -130,7 +151,9 @@ def updated(golden: dict, hashes: dict) -> dict:
     ``datasets_by_class``. A deliberate change to a dataset is recorded by ``--update`` on each class."""
     cls = hashes["machine_class"]
     agents = dict(golden.get("agents", {}))
-    agents[cls] = hashes["agents"]
+    # this model's record, and its class's where the class has none yet
+    agents[hashes.get("agents_class", cls)] = hashes["agents"]
+    agents.setdefault(cls, hashes["agents"])
     shared = dict(golden.get("datasets") or {})
     for k, v in hashes["datasets"].items():
         shared.setdefault(k, v)

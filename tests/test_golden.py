@@ -26,12 +26,17 @@ def hashes():
 @pytest.mark.parametrize("kind", ["agents", "datasets"])
 def test_matches_the_recorded_hashes(hashes, kind):
     golden = json.loads((HERE / "golden.json").read_text())
-    if kind == "agents":  # XLA's CPU numerics differ between CPU classes: one record per class
-        cls = hashes["machine_class"]
-        assert cls in golden["agents"], (f"no agent hashes are recorded for this machine's CPU class {cls} "
-                                         f"(recorded: {sorted(golden['agents'])}); record them with "
-                                         "python tests/golden.py --update on unchanged code")
-        golden = {"agents": golden["agents"][cls], "versions": golden["versions"]}
+    if kind == "agents":  # XLA's CPU numerics differ between CPU classes, and models: a record per model
+        sys.path.insert(0, str(HERE))
+        try:
+            from golden import expected_agents
+        finally:
+            sys.path.remove(str(HERE))
+        key, record = expected_agents(golden, hashes["agents_class"], hashes["machine_class"])
+        assert record is not None, (f"no agent hashes are recorded for this machine ({hashes['agents_class']}) "
+                                    f"or its CPU class (recorded: {sorted(golden['agents'])}); record them "
+                                    "with python tests/golden.py --update on unchanged code")
+        golden = {"agents": record, "versions": golden["versions"]}
     else:  # the d4rl recipe's medium differs between classes: those classes' own hashes
         sys.path.insert(0, str(HERE))
         try:
@@ -89,6 +94,23 @@ def test_agent_hashes_are_recorded_per_machine_class():
                                "versions": recorded["versions"]})
     assert new["agents"]["test-class"] == {"bc": "x"}
     assert {k: v for k, v in new["agents"].items() if k != "test-class"} == recorded["agents"]
+    # a model's record: written under class/model (and the class's where the class has none); read
+    # before the class's, which stands for the class's other models
+    two = g.updated(new, {"machine_class": "test-class", "agents_class": "test-class/M-1-2", "agents": {"bc": "z"},
+                          "datasets": {"d": "y"}, "versions": recorded["versions"]})
+    assert two["agents"]["test-class"] == {"bc": "x"} and two["agents"]["test-class/M-1-2"] == {"bc": "z"}
+    assert g.expected_agents(two, "test-class/M-1-2", "test-class") == ("test-class/M-1-2", {"bc": "z"})
+    assert g.expected_agents(two, "test-class/M-9-9", "test-class") == ("test-class", {"bc": "x"})
+    assert g.expected_agents(two, "none/M-1-2", "none") == (None, None)
+    first = g.updated({**recorded, "agents": {}}, {"machine_class": "c", "agents_class": "c/M-1-2",
+                                                    "agents": {"bc": "w"}, "datasets": {"d": "y"},
+                                                    "versions": recorded["versions"]})
+    assert first["agents"] == {"c": {"bc": "w"}, "c/M-1-2": {"bc": "w"}}
+    from qdot.training.provenance import cpu_model
+    model = cpu_model()
+    assert g.agents_class() == (f"{cls}/{model}" if model else cls)
+    if " avx" in flags:  # x86 Linux: vendor, family and model from /proc/cpuinfo
+        assert model.count("-") == 2 and model.split("-")[1].isdigit(), model
     assert new["datasets"] == {"d": "y"}
     # datasets: shared once; a class whose bytes differ records its own, which only it must reproduce
     base = {**recorded, "datasets": {"a": "1", "b": "2"}, "datasets_by_class": {"other": {"a": "0"}}}

@@ -61,11 +61,31 @@ def cpu_class() -> str:
     return platform.machine() + (f"-{ext.removesuffix('f')}" if ext else "")
 
 
+def cpu_model() -> str:
+    """The CPU model within its class, ``vendor-family-model`` from ``/proc/cpuinfo`` (``AuthenticAMD-26-2``;
+    empty where the file does not say). Two machines of one :func:`cpu_class` can still round differently
+    (seen on 2026-12-24: an AMD family-26 x86_64-avx512 machine's fresh runs and golden agent hashes differ
+    from the first x86_64-avx512 machine's, while its generated data, and runs resumed on it, agree), so
+    ``tests/golden.json`` records agent hashes per model where a model's differ from its class's."""
+    fields = {}
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            key = key.strip()
+            if key in ("vendor_id", "cpu family", "model") and key not in fields:
+                fields[key] = value.strip()
+            if not line.strip() and fields:
+                break
+    except OSError:
+        return ""
+    return "-".join(fields[k] for k in ("vendor_id", "cpu family", "model") if fields.get(k))
+
+
 def machine() -> dict:
     import jax
 
     return {"host": platform.node(), "processor": platform.processor() or platform.machine(),
-            "cpu_class": cpu_class(), "cpus": os.cpu_count(), "jax_backend": jax.default_backend(),
+            "cpu_class": cpu_class(), "cpu_model": cpu_model(), "cpus": os.cpu_count(), "jax_backend": jax.default_backend(),
             "devices": [str(d) for d in jax.devices()], "jax": jax.__version__,
             "packages": package_versions()}
 
