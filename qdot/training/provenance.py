@@ -61,7 +61,7 @@ def cpu_class() -> str:
     return platform.machine() + (f"-{ext.removesuffix('f')}" if ext else "")
 
 
-def cpu_model() -> str:
+def cpu_model(cpuinfo: Path = Path("/proc/cpuinfo")) -> str:
     """The CPU model within its class, ``vendor-family-model`` from ``/proc/cpuinfo`` (``AuthenticAMD-26-2``;
     empty where the file does not say). Two machines of one :func:`cpu_class` can still round differently
     (seen on 2026-12-24: an AMD family-26 x86_64-avx512 machine's fresh runs and golden agent hashes differ
@@ -69,7 +69,7 @@ def cpu_model() -> str:
     ``tests/golden.json`` records agent hashes per model where a model's differ from its class's."""
     fields = {}
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
+        for line in cpuinfo.read_text().splitlines():
             key, _, value = line.partition(":")
             key = key.strip()
             if key in ("vendor_id", "cpu family", "model") and key not in fields:

@@ -57,8 +57,9 @@ def test_cli_trains_and_evaluates_in_mujoco(hopper_random, tmp_path, capsys, alg
     from importlib.metadata import version
     assert final["machine"]["packages"]["mujoco"] == version("mujoco")  # the physics the run saw
     assert final["machine"]["packages"]["jax"] == version("jax")
-    from qdot.training.provenance import cpu_class  # whose XLA numerics the run's bits are
+    from qdot.training.provenance import cpu_class, cpu_model  # whose XLA numerics the run's bits are
     assert final["machine"]["cpu_class"] == cpu_class() and cpu_class().startswith(platform.machine())
+    assert final["machine"]["cpu_model"] == cpu_model()
     evals = [json.loads(x) for x in (run / "evaluations.jsonl").read_text().splitlines()]
     assert [e["step"] for e in evals] == [150, 300]
     assert all(len(e["returns"]) == 2 for e in evals)
