@@ -1,7 +1,8 @@
-# usage: chain.sh CORE WAITPID ADVW_HCM_SEEDS
+# usage: chain_s7.sh CORE WAITPID ADVW_HCM_SEEDS   (WAITPID '-': start at once; from /work/main, the worktree
+# at /work/runs; the seventh session of 2026-12-24 ran it as /tmp/chain.sh)
 C=$1; W=$2; AS=$3
 cd /work/main
-while kill -0 $W 2>/dev/null; do sleep 20; done
+[ "$W" = - ] || while kill -0 "$W" 2>/dev/null; do sleep 20; done
 export CORES=$C QDOT_SRC=/work/runs
 HCM=halfcheetah-medium-d4rl-v5
 D3=halfcheetah-medium-replay-d4rl-v5,hopper-medium-replay-d4rl-v5,walker2d-medium-replay-d4rl-v5
