@@ -26,23 +26,18 @@ def hashes():
 @pytest.mark.parametrize("kind", ["agents", "datasets"])
 def test_matches_the_recorded_hashes(hashes, kind):
     golden = json.loads((HERE / "golden.json").read_text())
+    sys.path.insert(0, str(HERE))
+    try:
+        from golden import expected_agents, expected_datasets
+    finally:
+        sys.path.remove(str(HERE))
     if kind == "agents":  # XLA's CPU numerics differ between CPU classes, and models: a record per model
-        sys.path.insert(0, str(HERE))
-        try:
-            from golden import expected_agents
-        finally:
-            sys.path.remove(str(HERE))
         key, record = expected_agents(golden, hashes["agents_class"], hashes["machine_class"])
         assert record is not None, (f"no agent hashes are recorded for this machine ({hashes['agents_class']}) "
                                     f"or its CPU class (recorded: {sorted(golden['agents'])}); record them "
                                     "with python tests/golden.py --update on unchanged code")
-        golden = {"agents": record, "versions": golden["versions"]}
+        golden = {"agents": record, "versions": golden["versions"]}  # the record under key
     else:  # the d4rl recipe's medium differs between classes: those classes' own hashes
-        sys.path.insert(0, str(HERE))
-        try:
-            from golden import expected_datasets
-        finally:
-            sys.path.remove(str(HERE))
         golden = dict(golden, datasets=expected_datasets(golden, hashes["machine_class"]))
     changed = {k: (golden[kind].get(k), v) for k, v in hashes[kind].items() if golden[kind].get(k) != v}
     drift = {k: (golden["versions"].get(k), v) for k, v in hashes["versions"].items() if golden["versions"].get(k) != v}
