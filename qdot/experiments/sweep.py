@@ -294,10 +294,15 @@ def check_ray_address(address: str, timeout_s: float = 5.0) -> None:
 
 def _run_ray(todo: list[Job], address: str, log) -> list[int]:
     from qdot.errors import require
+    from qdot.training.provenance import niceness
 
     ray = require("ray", "experiments", "a sweep on Ray (--ray-address)")
 
     check_ray_address(address)
+    if address == "local" and niceness() is not None:
+        # Ray's workers (and so the runs they start) run at nice 15 unless told; a local sweep keeps
+        # this process's priority, as the local pool does
+        os.environ.setdefault("RAY_worker_niceness", str(niceness()))
     try:
         ray.init(address=None if address == "local" else address, ignore_reinit_error=True,
                  include_dashboard=False, log_to_driver=False)

@@ -81,11 +81,20 @@ def cpu_model(cpuinfo: Path = Path("/proc/cpuinfo")) -> str:
     return "-".join(fields[k] for k in ("vendor_id", "cpu family", "model") if fields.get(k))
 
 
+def niceness() -> Optional[int]:
+    """This process's scheduling priority (``nice``; 0 is the default, 19 the lowest), or None where
+    the platform has none. A run's speed depends on it: Ray's workers, for one, run at 15 unless told."""
+    return os.getpriority(os.PRIO_PROCESS, 0) if hasattr(os, "getpriority") else None
+
+
 def machine() -> dict:
+    """The machine a run trained on: host, CPU class and model (whose XLA numerics its bits are), CPU
+    count, niceness, JAX backend and devices, and the versions of the packages that shape a result."""
     import jax
 
     return {"host": platform.node(), "processor": platform.processor() or platform.machine(),
-            "cpu_class": cpu_class(), "cpu_model": cpu_model(), "cpus": os.cpu_count(), "jax_backend": jax.default_backend(),
+            "cpu_class": cpu_class(), "cpu_model": cpu_model(), "cpus": os.cpu_count(),
+            "niceness": niceness(), "jax_backend": jax.default_backend(),
             "devices": [str(d) for d in jax.devices()], "jax": jax.__version__,
             "packages": package_versions()}
 

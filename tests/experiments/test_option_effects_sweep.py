@@ -55,7 +55,8 @@ def test_per_core_layout_runs_every_process_single_threaded(tmp_path, monkeypatc
 @pytest.mark.slow
 def test_ray_address_runs_the_sweep_on_ray_not_the_local_pool(tmp_path, monkeypatch, capsys):
     """`qdot sweep --ray-address local` on a real local Ray instance, with the local pool made to fail:
-    the two tiny runs (seeds 0 and 1) can only finish through Ray, as two Ray tasks."""
+    the two tiny runs (seeds 0 and 1) can only finish through Ray, as two Ray tasks. They keep the
+    sweep's priority (Ray's workers run at nice 15 unless told)."""
     ray = pytest.importorskip("ray")
     data = tmp_path / "d.hdf5"
     write_d4rl(data, n=200)
@@ -65,8 +66,8 @@ def test_ray_address_runs_the_sweep_on_ray_not_the_local_pool(tmp_path, monkeypa
 
     monkeypatch.setattr(sweep, "_run_local", no_local_pool)
     monkeypatch.setattr(sweep, "ThreadPoolExecutor", no_local_pool)
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    try:
+    monkeypatch.delenv("RAY_worker_niceness", raising=False)
+    try:  # the sweep starts the local instance
         main(["sweep", "--algos", "bc", "--datasets", str(data), "--seeds", "0,1", "--steps", "10",
               "--root", str(tmp_path / "ray"), "--ray-address", "local", "--",
               "--env-id", "Hopper-v5", "--eval-interval", "10", "--eval-episodes", "1", "--steps-per-call", "10",
@@ -79,6 +80,8 @@ def test_ray_address_runs_the_sweep_on_ray_not_the_local_pool(tmp_path, monkeypa
     assert (out["jobs"], out["ran"], out["failed"]) == (2, 2, 0)
     runs = find_runs([tmp_path / "ray"])
     assert sorted(r.seed for r in runs) == [0, 1] and all(r.final["steps"] == 10 for r in runs)
+    from qdot.training.provenance import niceness
+    assert [r.final["machine"]["niceness"] for r in runs] == [niceness()] * 2  # not Ray's 15
 
 
 def _fake_runs(root):

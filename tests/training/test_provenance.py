@@ -2,7 +2,9 @@
 
 import pytest
 
-from qdot.training.provenance import cpu_model, machine
+import os
+
+from qdot.training.provenance import cpu_model, machine, niceness
 
 pytestmark = pytest.mark.fast
 
@@ -24,3 +26,7 @@ def test_cpu_model_without_the_fields(tmp_path):
 
 def test_machine_records_the_model():
     assert machine()["cpu_model"] == cpu_model()
+
+
+def test_machine_records_the_niceness():
+    assert niceness() == os.nice(0) and machine()["niceness"] == niceness()
