@@ -3,7 +3,7 @@
     qdot train --algo {qdot,iql,advw,bc,pbc,td3bc,cql,dt} --dataset ID_OR_PATH --seed S --steps N --workdir DIR [hyperparameters]
     qdot train --resume DIR
     qdot eval DIR [--episodes N]
-    qdot data make ID [--size N] [--seed S] [--data-dir D]
+    qdot data make ID [--size N] [--seed S] [--data-dir D] [--no-portable]
     qdot data info ID_OR_PATH
     qdot data list
     qdot sweep --algos qdot,iql --datasets ID,... --seeds 0,1,2 --grid alpha=1,5,20 --steps N [--ray-address A] [-- TRAIN ARGS]
@@ -242,6 +242,11 @@ class MakeArgs:
     """d4rl (one HDF5 file in D4RL's layout) or minari (a native Minari dataset qdot/<env>/<kind>-v0
     under $MINARI_DATASETS_PATH, else <data_dir>/minari; train on it by that id). minari-arrow: the
     same in Minari's Arrow data format (needs pyarrow)."""
+    portable: bool = True
+    """The d4rl recipe's medium and expert (and medium-expert) come out byte for byte the same on every
+    x86-64 CPU class: its batched policy call is compiled without XLA's YNNPACK fusions, which round
+    differently on AVX-512. --no-portable: what an AVX-512 machine made before (Table 1's
+    halfcheetah-medium row); the same bytes elsewhere. Other recipes and kinds: the same either way."""
 
 
 @dataclasses.dataclass
@@ -279,10 +284,12 @@ def cmd_data(argv: list[str]) -> None:
     if sub == "make":
         a = _parse_make(rest)
         if a.format == "d4rl":
-            print(make.make_dataset(a.dataset, a.data_dir, seed=a.seed, size=a.size, force=a.force))
+            print(make.make_dataset(a.dataset, a.data_dir, seed=a.seed, size=a.size, force=a.force,
+                                    portable=a.portable))
         else:
             print(make.make_minari_dataset(a.dataset, a.data_dir, seed=a.seed, size=a.size, force=a.force,
-                                           data_format="arrow" if a.format == "minari-arrow" else "hdf5"))
+                                           data_format="arrow" if a.format == "minari-arrow" else "hdf5",
+                                           portable=a.portable))
     elif sub == "info":
         a = _cli(InfoArgs, rest, "qdot data info")
         print(format_info(dataset_info(a.dataset, a.data_dir)))

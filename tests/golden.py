@@ -42,6 +42,9 @@ VARIANTS = {
 WINDOW_EPISODE = 100
 #: Generated datasets hashed: the third recipe's and the d4rl recipe's (lockstep) random and medium.
 DATASETS = ("hopper-random-v5", "hopper-medium-v5", "hopper-random-d4rl-v5", "hopper-medium-d4rl-v5")
+#: Made also with ``portable=False`` (hashed as ``<id>:no-portable``): the bytes an AVX-512 machine made
+#: before the portable policy call, which Table 1's halfcheetah-medium row trained on.
+NOT_PORTABLE = ("hopper-medium-d4rl-v5",)
 DATASET_SIZE = 2000
 
 
@@ -98,6 +101,9 @@ def dataset_hashes() -> dict:
         for ds in DATASETS:
             path = make.make_dataset(ds, d, size=DATASET_SIZE)
             out[ds] = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+        for ds in NOT_PORTABLE:
+            path = make.make_dataset(ds, Path(d) / "no-portable", size=DATASET_SIZE, portable=False)
+            out[f"{ds}:no-portable"] = hashlib.sha256(Path(path).read_bytes()).hexdigest()
     return out
 
 
@@ -112,7 +118,8 @@ def versions() -> dict:
 def machine_class() -> str:
     """The CPU class whose XLA numerics the agent hashes belong to (``qdot.training.provenance.cpu_class``,
     which every run records): the agent hashes are recorded per class, and so are the datasets whose
-    bytes differ between classes (``datasets_by_class``; the others once, under ``datasets``)."""
+    bytes differ between classes (``datasets_by_class``: the d4rl recipe's medium made with
+    ``portable=False``; the others once, under ``datasets``)."""
     from qdot.training.provenance import cpu_class
 
     return cpu_class()

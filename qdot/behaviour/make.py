@@ -118,9 +118,14 @@ def _collect(kind: str, env_id: str, size: int, seed: int, policy_root: Path, pr
 
 
 def make_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[int] = None,
-                 force: bool = False, policy_root: Path = shipped.POLICY_ROOT, progress=None) -> Path:
+                 force: bool = False, policy_root: Path = shipped.POLICY_ROOT, progress=None,
+                 portable: bool = True) -> Path:
     """Make a generated ``-v5`` dataset and return its path (cached: an existing file is kept).
-    ``progress(done, total)``, if given, follows each environment rollout (it changes nothing written)."""
+    ``progress(done, total)``, if given, follows each environment rollout (it changes nothing written).
+    ``portable``: the d4rl recipe's medium and expert are the same bytes on every x86-64 CPU class
+    (:data:`PORTABLE_COMPILER_OPTIONS`); False gives what an AVX-512 machine made before (qdot 0aaf44d
+    and earlier: the ``x86_64-avx512`` files of ``tests/golden.json`` and of Table 1's
+    halfcheetah-medium row). Other recipes and kinds are the same either way."""
     import gymnasium as gym
     import mujoco
 
@@ -146,7 +151,7 @@ def make_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[i
             for which in ("medium", "expert"):
                 shipped.require(spec.env_id, which, Path(policy_root), recipe)
         parts = [make_dataset(recipes.dataset_id(env_name, k, recipe), data_dir, seed, size, force, policy_root,
-                              progress) for k in ("medium", "expert")]
+                              progress, portable) for k in ("medium", "expert")]
         arrays = {}
         for part in parts:
             with h5py.File(part, "r") as f:
@@ -158,7 +163,7 @@ def make_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[i
         behaviour = {"behaviour_policy": "SAC medium then SAC expert (stochastic)",
                      "behaviour_policy_step": meta["expert_step"]}
     elif recipe == "d4rl":
-        arrays, behaviour = _collect_d4rl(kind, spec.env_id, size, seed, Path(policy_root), progress)
+        arrays, behaviour = _collect_d4rl(kind, spec.env_id, size, seed, Path(policy_root), progress, portable)
     else:
         arrays, behaviour = _collect(kind, spec.env_id, size, seed, Path(policy_root), progress)
     if recipe == "d4rl":
@@ -225,21 +230,35 @@ def d4rl_reference_returns(env_id: str, policy_root: Path) -> dict:
     return out
 
 
-def lockstep_policy(actor, params):
-    """The stochastic SAC policy of a batch, ``tanh(mu + sigma * z)`` with the caller's noise ``z``
-    (one jitted call per time step: the d4rl recipe's medium and expert)."""
+#: XLA compiler options of the d4rl recipe's batched policy call when ``portable``: no YNNPACK
+#: fusions. On x86_64-avx512 they round the batch's products differently than on x86_64-avx2, and
+#: the environments' chaos turns that into other trajectories; without them an AVX-512 machine makes
+#: the x86_64-avx2 machines' files byte for byte (hopper-medium-d4rl-v5, docs/datasets.md).
+PORTABLE_COMPILER_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
+
+
+def lockstep_act(actor, params, portable: bool = True):
+    """The jitted batched call of :func:`lockstep_policy`: ``(obs, z) -> tanh(mu + sigma * z)``,
+    compiled with :data:`PORTABLE_COMPILER_OPTIONS` when ``portable``."""
     import jax
     import jax.numpy as jnp
 
-    @jax.jit
     def act(obs, z):
         mu, log_std = actor.apply(params, obs)
         return jnp.tanh(mu + jnp.exp(log_std) * z)
 
+    return jax.jit(act, compiler_options=PORTABLE_COMPILER_OPTIONS if portable else None)
+
+
+def lockstep_policy(actor, params, portable: bool = True):
+    """The stochastic SAC policy of a batch, ``tanh(mu + sigma * z)`` with the caller's noise ``z``
+    (one jitted call per time step: the d4rl recipe's medium and expert), as NumPy arrays."""
+    act = lockstep_act(actor, params, portable)
     return lambda obs, z: np.asarray(act(obs, z))
 
 
-def _collect_d4rl(kind: str, env_id: str, size: int, seed: int, policy_root: Path, progress=None) -> tuple[dict, dict]:
+def _collect_d4rl(kind: str, env_id: str, size: int, seed: int, policy_root: Path, progress=None,
+                  portable: bool = True) -> tuple[dict, dict]:
     """The d4rl recipe's rows of one kind (random, medium, expert in lockstep; medium-replay replayed)."""
     import gymnasium as gym
 
@@ -255,7 +274,7 @@ def _collect_d4rl(kind: str, env_id: str, size: int, seed: int, policy_root: Pat
     if kind in ("medium", "expert"):
         actor, params = shipped.load_policy(env_id, kind, policy_root, "d4rl")
         noise = recipes.noise_table(kind, seed, env.action_space.low, env.action_space.high)
-        arrays = rollout.lockstep_transitions(env_id, lockstep_policy(actor, params), size,
+        arrays = rollout.lockstep_transitions(env_id, lockstep_policy(actor, params, portable), size,
                                               recipes.reset_seed(kind, seed, 0), recipes.LOCKSTEP_ENVS, noise,
                                               progress=progress)
         return close_last_episode(arrays), {"behaviour_policy": f"SAC {kind} (stochastic)",
@@ -322,7 +341,7 @@ def d4rl_arrays_to_episodes(arrays: dict) -> list:
 
 def make_minari_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[int] = None,
                         force: bool = False, policy_root: Path = shipped.POLICY_ROOT,
-                        data_format: str = "hdf5") -> Path:
+                        data_format: str = "hdf5", portable: bool = True) -> Path:
     """``qdot data make ID --format minari``: the generated dataset ``ID`` (made, or taken from its
     cached D4RL-layout file) written by the ``minari`` package as ``qdot/<env>/<kind>-v0`` (size and
     seed suffixes as for the HDF5 file, e.g. ``qdot/hopper/random-n5000-v0``) under
@@ -334,7 +353,7 @@ def make_minari_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Opt
 
     if data_format == "arrow":
         minari_io.require_arrow()  # before the D4RL-layout file is made (minutes)
-    h5 = make_dataset(dataset_id, data_dir, seed, size, force, policy_root)
+    h5 = make_dataset(dataset_id, data_dir, seed, size, force, policy_root, portable=portable)
     with h5py.File(h5, "r") as f:
         arrays = {k: f[k][()] for k in ("observations", "actions", "next_observations", "rewards",
                                         "terminals", "timeouts")}

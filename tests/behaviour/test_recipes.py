@@ -321,3 +321,48 @@ def test_d4rl_datasets_are_byte_reproducible(tmp_path, monkeypatch):
     with h5py.File(paths["random"], "r") as f:
         assert f.attrs["behaviour_policy"] == "uniform random actions"
         assert np.abs(f["actions"][()]).max() <= 1.0
+
+
+@pytest.mark.fast
+def test_the_portable_policy_call_is_compiled_without_ynnpack_fusions():
+    """``portable`` (the default) compiles the d4rl recipe's batched policy call without XLA's YNNPACK
+    fusions, which round differently on AVX-512 (so the medium and expert files differ between CPU
+    classes without it). On an x86_64-avx512 machine the non-portable call has them: the option is what
+    removes them there."""
+    import flax.linen as nn
+    import jax
+
+    from qdot.behaviour import make
+    from qdot.training.provenance import cpu_class
+
+    class Actor(nn.Module):  # the shipped SAC actor's shape: two 256-wide layers, (mu, log_std)
+        @nn.compact
+        def __call__(self, obs):
+            h = nn.relu(nn.Dense(256)(nn.relu(nn.Dense(256)(obs))))
+            return nn.Dense(3)(h), nn.Dense(3)(h)
+
+    obs, z = np.zeros((64, 11), np.float32), np.zeros((64, 3), np.float32)
+    actor = Actor()
+    params = actor.init(jax.random.PRNGKey(0), obs)
+
+    def compiled(portable):
+        return make.lockstep_act(actor, params, portable).lower(obs, z).compile().as_text().lower()
+
+    assert "ynn_fusion" not in compiled(True)
+    if cpu_class() == "x86_64-avx512":
+        assert "ynn_fusion" in compiled(False)
+    a, b = (np.asarray(make.lockstep_act(actor, params, p)(obs + 0.3, z + 0.1)) for p in (True, False))
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)  # the same policy, rounded one way
+
+
+@pytest.mark.fast
+def test_data_make_no_portable_reaches_the_maker(tmp_path, monkeypatch, capsys):
+    from qdot.behaviour import make
+    from qdot.cli import main
+
+    seen = []
+    monkeypatch.setattr(make, "make_dataset", lambda *a, **kw: seen.append(("d4rl", kw["portable"])) or "f")
+    monkeypatch.setattr(make, "make_minari_dataset", lambda *a, **kw: seen.append(("minari", kw["portable"])) or "m")
+    for extra in ([], ["--no-portable"], ["--format", "minari"], ["--format", "minari", "--no-portable"]):
+        main(["data", "make", "hopper-medium-d4rl-v5", "--data-dir", str(tmp_path)] + extra)
+    assert seen == [("d4rl", True), ("d4rl", False), ("minari", True), ("minari", False)]
