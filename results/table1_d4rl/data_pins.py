@@ -5,7 +5,9 @@
 The d4rl recipe's medium and expert files (and medium-expert) come out with other bytes on another CPU
 class (``docs/datasets.md``), so a row begun on one machine and continued on a machine of another class
 would mix two files under one dataset id, and the pairs (IQL's and Q-DOT's shared critic) would no longer
-share their data. ``data_pins.json`` (next to this script, committed) pins each dataset to the file its
+share their data. (``qdot data make --portable``, the default since 2026-12-25, and ``run.sh``, which runs this
+script with YNNPACK's fusions off, make the x86_64-avx2 bytes on either class; halfcheetah-medium's row stays on
+the x86_64-avx512 file it began on, ``--no-portable``'s.) ``data_pins.json`` (next to this script, committed) pins each dataset to the file its
 runs train on:
 
 * ``sha256``: the file's content hash (``qdot.data.digest``, as each run's ``config.json`` records it);

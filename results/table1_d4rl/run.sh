@@ -84,9 +84,14 @@ TRAIN=(--ref-scale d4rl --eval-episodes 10)
 # pins DATASETS: the comma-separated datasets of DATASETS that may train here (data_pins.py: each
 # dataset's row stays on one file; the d4rl recipe's medium and expert files differ between CPU
 # classes); a refused one is named on stderr. A first use pins this machine's file (DRY: pins nothing).
+# A missing file is made there (data_pins.py, with QDOT_SRC's maker) with XLA's YNNPACK fusions off, so
+# that it comes out with the x86_64-avx2 bytes on an x86_64-avx512 machine too: what `qdot data make
+# --portable` (qdot's default since 2026-12-25, after the worktree's commit 0aaf44d) does for its policy
+# call alone; the option set process-wide gave the pinned hashes on two avx512 models (docs/datasets.md).
+PORTABLE_XLA="--xla_cpu_experimental_ynn_fusion_type="
 pins() {
-  (cd "$SRC" && PYTHONPATH="$SRC" taskset -c "${CORES%%,*}" "$PINS_PY" "$HERE/data_pins.py" filter "$1" \
-     --pins "$ROOT/data_pins.json" ${DRY:+--check-only})
+  (cd "$SRC" && XLA_FLAGS="${XLA_FLAGS:+$XLA_FLAGS }$PORTABLE_XLA" PYTHONPATH="$SRC" taskset -c "${CORES%%,*}" \
+     "$PINS_PY" "$HERE/data_pins.py" filter "$1" --pins "$ROOT/data_pins.json" ${DRY:+--check-only})
 }
 # sweep SEEDS STEPS SWEEP_ARGS... [-- TRAIN_ARGS...]: SEEDS is the part's own seeds (the env var
 # SEEDS, when set, replaces it); its --datasets are those pins allows (none: the sweep is skipped)

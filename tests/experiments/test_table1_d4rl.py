@@ -506,6 +506,33 @@ def _curve(middle: float, late: float) -> list[float]:
 
 
 @pytest.mark.fast
+def test_run_sh_makes_missing_data_without_ynnpack_fusions(tmp_path):
+    """run.sh calls data_pins.py (which makes a missing file) with XLA's YNNPACK fusions off, added to
+    the caller's XLA_FLAGS, so that an x86_64-avx512 machine makes the x86_64-avx2 files' bytes; the
+    sweeps themselves never see the option."""
+    import subprocess
+    import sys
+
+    seen = tmp_path / "flags"
+    pins = tmp_path / "pins.sh"
+    pins.write_text(f'#!/bin/sh\nprintf "%s\\n" "$XLA_FLAGS" >> {seen}\necho "$3"\n')
+    pins.chmod(0o755)
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "TABLE_ROOT": str(tmp_path / "t"),
+           "QDOT_DATA_DIR": str(tmp_path / "data"), "PEER_PY": "/peer/python", "PY": sys.executable, "CORES": "1",
+           "PINS_PY": str(pins)}
+    sh = ROOT / "results" / "table1_d4rl" / "run.sh"
+    for extra, want in (({}, "--xla_cpu_experimental_ynn_fusion_type="),
+                        ({"XLA_FLAGS": "--xla_dump_to=/x"}, "--xla_dump_to=/x --xla_cpu_experimental_ynn_fusion_type=")):
+        seen.unlink(missing_ok=True)
+        out = subprocess.run(["bash", str(sh)], env=env | extra | {"PARTS": "peers", "DRY": "1", "PEER_ALGOS": "iql",
+                                                                   "PEER_DATASETS": HM},
+                             capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr
+        assert seen.read_text().splitlines() == [want]
+        assert "XLA_FLAGS" not in out.stdout
+
+
+@pytest.mark.fast
 def test_trends_late_minus_middle_by_hand(S, tmp_path):
     runs = tmp_path / "runs"
     for seed in range(6):  # six seeds, each +10 .. +15: CI above 0 and sign-flip p = 2/64
