@@ -252,7 +252,12 @@ def ranking(t: dict) -> dict:
                 ours = float(sum(np.mean(t["cells"][(d, a)][m]) for d in rows))
                 theirs = paper_total(a, rows)
                 dist[a] = {"rows": len(rows), "ours": ours, "paper": round(theirs, 1), "ours_minus_paper": ours - theirs}
-        out[m] = {"locomotion_total": tot, "order": order,
+        vs = {}  # Q-DOT − X over all nine rows, for every other column with a total, paired by dataset and seed
+        for b in order if "qdot" in tot else []:
+            if b != "qdot":
+                strata = [[p[m] for p in paired_diffs(t, d, "qdot", b).values()] for d in DATASETS]
+                vs[b] = _paired(strata, "Q-DOT", ALGO_NAMES[b]) | {"pairs": sum(map(len, strata))}
+        out[m] = {"locomotion_total": tot, "order": order, "qdot_minus": vs,
                   "qdot_rank": order.index("qdot") + 1 if "qdot" in tot else None, "columns_ranked": len(order),
                   "paper_qdot_rank": paper_order.index("qdot") + 1 if "qdot" in tot else None,
                   "distance_from_paper": dist}
@@ -751,7 +756,14 @@ def render_sections(s: dict) -> str:
         else:
             order = ", ".join(f"{ALGO_NAMES[a]} {rk['locomotion_total'][a]:.1f}" for a in rk["order"])
             out.append(f"Q-DOT ranks {rk['qdot_rank']} of {rk['columns_ranked']} columns with a total ({order}); "
-                       f"in the paper it ranks {rk['paper_qdot_rank']} of the same columns.")
+                       f"in the paper it ranks {rk['paper_qdot_rank']} of the same columns. Point totals are no "
+                       f"claim; the paired differences over the nine rows are:")
+            out += ["", "| Q-DOT − column | [95% CI] | p | pairs | |", "|---|---|---|---|---|"]
+            out += [f"| Q-DOT − {ALGO_NAMES[b]} | {_f(v['diff'], True)} {_ci(v['ci'])} | {_p(v['sign_flip'])} | "
+                    f"{v['pairs']} | {v['verdict']} |" for b, v in rk["qdot_minus"].items()]
+            out += ["", "Per row the mean of the per-seed differences over the seeds both have, summed over the "
+                    "nine rows; CI and p as in the Q-DOT − IQL table (a column's total averages all its seeds, so "
+                    "where Q-DOT and IQL have 5 the pair's sum can differ from the difference of the totals)."]
         out += ["", "| column | rows with 3 seeds | ours on them | paper on them | ours − paper |", "|---|---|---|---|---|"]
         out += [f"| {ALGO_NAMES[a]} | {v['rows']} | {v['ours']:.1f} | {v['paper']:.1f} | {_f(v['ours_minus_paper'], True)} |"
                 for a, v in rk["distance_from_paper"].items()]

@@ -103,9 +103,16 @@ def test_totals_take_five_seeds_but_not_two(S):
     cells |= {(d, "iql"): {"final": [9.0] * (2 if d == HM else 3)} for d in S.DATASETS}
     t = {"cells": cells}
     assert S.totals(t, "final") == {"bc": pytest.approx(36.0), "qdot": pytest.approx(27.0)}
-    rk = S.ranking({"cells": {k: v | {"last3": v["final"]} for k, v in cells.items()}})["final"]
+    rk = S.ranking({"cells": {k: v | {"last3": v["final"]} for k, v in cells.items()},
+                    "seeds": {k: list(range(len(v["final"]))) for k, v in cells.items()}})["final"]
     assert rk["order"] == ["bc", "qdot"] and rk["qdot_rank"] == 2 and rk["paper_qdot_rank"] == 1
     assert rk["distance_from_paper"]["iql"]["rows"] == 8
+    # Q-DOT − BC over the nine rows, paired by seed: seeds 0-2 both have, (1-4, 2-4, 3-4) per row, -2 a row
+    v = rk["qdot_minus"]["bc"]
+    assert list(rk["qdot_minus"]) == ["bc"] and v["pairs"] == 27
+    assert v["diff"] == pytest.approx(-2.0 * 9)  # each row's pairs -3, -2, -1
+    assert -27.0 < v["ci"][0] < -18.0 < v["ci"][1] < -9.0  # each row's resampled mean lies in [-3, -1]
+    assert v["sign_flip"]["p"] < 0.001 and v["verdict"] == "BC > Q-DOT"  # all 27 differences negative
 
 
 @pytest.mark.fast
