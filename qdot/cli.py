@@ -246,7 +246,9 @@ class MakeArgs:
     """The d4rl recipe's medium and expert (and medium-expert) come out byte for byte the same on every
     x86-64 CPU class: its batched policy call is compiled without XLA's YNNPACK fusions, which round
     differently on AVX-512. --no-portable: what an AVX-512 machine made before (Table 1's
-    halfcheetah-medium row); the same bytes elsewhere. Other recipes and kinds: the same either way."""
+    halfcheetah-medium row); the same bytes elsewhere. Other recipes and kinds: the same either way.
+    A cached file made the other way is refused (its note <id>.make.json says how; none: the default's):
+    --force remakes it."""
 
 
 @dataclasses.dataclass

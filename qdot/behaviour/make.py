@@ -22,6 +22,7 @@ byte-identical file: HDF5 object timestamps are off and no wall-clock time is st
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import Optional
@@ -139,7 +140,10 @@ def make_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[i
     suffix = "" if size == DEFAULT_SIZE else f"-n{size}"
     suffix += "" if seed == 0 else f"-seed{seed}"
     path = spec.path.with_name(f"{dataset_id}{suffix}.hdf5")
+    sensitive = registry.recipe_of(dataset_id) == "d4rl" and _kind(dataset_id) in PORTABLE_KINDS
     if path.exists() and not force:
+        if sensitive:
+            check_made_as(path, portable)
         return path
     with writing(f"--data-dir {path.parent}"):  # before minutes of simulation, not after them
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -177,6 +181,8 @@ def make_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[i
             "d4rl_ref_max_score": float(registry.D4RL_REF[recipes.env_name(spec.env_id)][1]),
         }
         write_d4rl_file(path, arrays, attrs)
+        if sensitive:
+            record_made_as(path, portable)
         return path
     attrs = {
         "env_id": spec.env_id, "dataset_id": dataset_id, "kind": kind,
@@ -186,6 +192,40 @@ def make_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Optional[i
     }
     write_d4rl_file(path, arrays, attrs)
     return path
+
+
+#: The d4rl recipe's kinds whose bytes depend on ``portable`` (their batched SAC policy call).
+PORTABLE_KINDS = ("medium", "expert", "medium-expert")
+
+
+def made_as_path(path: Path) -> Path:
+    """The note beside a d4rl-recipe medium, expert or medium-expert file that says whether it was made
+    ``portable`` (``<file>.make.json``). It sits beside the file rather than in its attributes, so that
+    the file's bytes, and the content hashes pinned to them, stay what they were before the note."""
+    return Path(path).with_suffix(".make.json")
+
+
+def record_made_as(path: Path, portable: bool) -> None:
+    """Write :func:`made_as_path`'s note for a file just made."""
+    made_as_path(path).write_text(json.dumps({"file": Path(path).name, "portable": bool(portable)}) + "\n")
+
+
+def check_made_as(path: Path, portable: bool) -> None:
+    """Refuse to hand back a cached file made the other way than ``portable`` asks. A file without a
+    note (made before notes were written, or copied in) counts as the default's, ``portable``; asking for
+    ``portable=False`` then needs ``force``, as qdot cannot tell how it was made."""
+    note = made_as_path(path)
+    try:
+        made = bool(json.loads(note.read_text())["portable"]) if note.exists() else None
+    except (OSError, ValueError, KeyError, TypeError):
+        made = None
+    if made is None and not portable:
+        raise DataError(f"{path}: exists and {note.name} does not say how it was made (expected "
+                        f"{{\"portable\": false}} for --no-portable); pass --force to remake it with --no-portable")
+    if made is not None and made != portable:
+        was, asked = ("--no-portable", "--portable") if not made else ("--portable", "--no-portable")
+        raise DataError(f"{path}: was made with {was} ({note.name}), not {asked}; pass --force to remake "
+                        f"it with {asked}, or ask for {was}")
 
 
 def can_make(spec, policy_root: Path = shipped.POLICY_ROOT) -> bool:

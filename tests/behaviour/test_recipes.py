@@ -366,3 +366,60 @@ def test_data_make_no_portable_reaches_the_maker(tmp_path, monkeypatch, capsys):
     for extra in ([], ["--no-portable"], ["--format", "minari"], ["--format", "minari", "--no-portable"]):
         main(["data", "make", "hopper-medium-d4rl-v5", "--data-dir", str(tmp_path)] + extra)
     assert seen == [("d4rl", True), ("d4rl", False), ("minari", True), ("minari", False)]
+
+
+@pytest.mark.fast
+def test_a_cached_file_is_not_handed_back_for_the_other_portable_mode(tmp_path, monkeypatch, capsys):
+    """``make_dataset`` keeps an existing file, but not one made the other way than ``portable`` asks: the
+    note beside a d4rl-recipe medium/expert file (``<file>.make.json``) says how it was made, and a file
+    without one counts as the default's (``--no-portable`` then needs ``--force``). The note leaves the
+    file's bytes alone, and medium-replay (the same bytes either way) gets none."""
+    from qdot.behaviour import make
+    from qdot.cli import main
+    from qdot.errors import DataError
+
+    root = _fake_d4rl_policies(tmp_path / "policies")
+    calls = []
+
+    def fake_collect(kind, env_id, size, seed, policy_root, progress=None, portable=True):
+        calls.append((kind, portable))
+        rng = np.random.default_rng(int(portable))  # the two modes give other rows, as on AVX-512
+        n = 12
+        obs = rng.normal(size=(n + 1, 11)).astype(np.float32)
+        arrays = {"observations": obs[:-1], "next_observations": obs[1:],
+                  "actions": rng.uniform(-1, 1, (n, 3)).astype(np.float32),
+                  "rewards": rng.normal(size=n).astype(np.float32), "terminals": np.zeros(n, bool),
+                  "timeouts": np.eye(1, n, n - 1, dtype=bool)[0],
+                  "infos/qpos": np.zeros((n, 6)), "infos/qvel": np.zeros((n, 6))}
+        return arrays, {"behaviour_policy": kind, "behaviour_policy_step": 0}
+
+    monkeypatch.setattr(make, "_collect_d4rl", fake_collect)
+    data = tmp_path / "data"
+    path = make.make_dataset("hopper-medium-d4rl-v5", data, size=12, policy_root=root)
+    note = make.made_as_path(path)
+    assert json.loads(note.read_text())["portable"] is True
+    first = path.read_bytes()
+    assert make.make_dataset("hopper-medium-d4rl-v5", data, size=12, policy_root=root) == path  # cached
+    assert calls == [("medium", True)]
+    with pytest.raises(DataError, match=r"made with --portable .*not --no-portable; pass --force"):
+        make.make_dataset("hopper-medium-d4rl-v5", data, size=12, policy_root=root, portable=False)
+    make.make_dataset("hopper-medium-d4rl-v5", data, size=12, policy_root=root, portable=False, force=True)
+    assert calls[-1] == ("medium", False) and path.read_bytes() != first
+    assert json.loads(note.read_text())["portable"] is False
+    with pytest.raises(DataError, match=r"made with --no-portable .*not --portable"):
+        make.make_dataset("hopper-medium-d4rl-v5", data, size=12, policy_root=root)
+    # medium-expert asks its halves the same way: the medium half refuses
+    with pytest.raises(DataError, match=r"hopper-medium-d4rl-v5-n12\.hdf5: was made with --no-portable"):
+        make.make_dataset("hopper-medium-expert-d4rl-v5", data, size=12, policy_root=root)
+    note.unlink()  # a file from before the notes: the default's
+    assert make.make_dataset("hopper-medium-d4rl-v5", data, size=12, policy_root=root) == path
+    with pytest.raises(DataError, match=r"does not say how it was made.*--force"):
+        make.make_dataset("hopper-medium-d4rl-v5", data, size=12, policy_root=root, portable=False)
+    # the command line: one line, exit status 2 (refused before any policy is read)
+    with pytest.raises(SystemExit) as exit_:
+        main(["data", "make", "hopper-medium-d4rl-v5", "--data-dir", str(data), "--size", "12", "--no-portable"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "does not say how it was made" in err[0] and "Traceback" not in err[0]
+    replay = make.make_dataset("hopper-medium-replay-d4rl-v5", data, size=12, policy_root=root, portable=False)
+    assert not make.made_as_path(replay).exists()
