@@ -403,14 +403,22 @@ def make_minari_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Opt
     minari_id = base if not suffix else base.replace("-v0", f"{suffix}-v0")
     root = registry.minari_write_root(data_dir)
     path = root / minari_id
+    sensitive = registry.recipe_of(dataset_id) == "d4rl" and _kind(dataset_id) in PORTABLE_KINDS
     if path.exists():
         if not force:
+            made = minari_io.read_metadata(path).get("qdot_portable") if sensitive else None
+            if made is not None and bool(made) != portable:
+                was, asked = ("--no-portable", "--portable") if not made else ("--portable", "--no-portable")
+                raise DataError(f"{path}: was made with {was} (its metadata's qdot_portable), not {asked}; pass "
+                                f"--force to remake it with {asked}, or ask for {was}")
             return path
         shutil.rmtree(path)
     extra = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in attrs.items()
              if k not in ("ref_min_score", "ref_max_score", "env_id")}
     extra = {f"qdot_{k}": v for k, v in extra.items() if isinstance(v, (str, int, float, bool))}
     extra["algorithm_name"] = str(attrs.get("behaviour_policy", "qdot"))
+    if sensitive:  # the HDF5 file's mode (make_dataset refused any other): kept with the copy
+        extra["qdot_portable"] = bool(portable)
     minari_io.write_dataset(minari_id, d4rl_arrays_to_episodes(arrays), attrs["env_id"],
                             attrs["ref_min_score"], attrs["ref_max_score"], root, data_format,
                             description=f"qdot's {dataset_id} (D4RL's recipe on {attrs['env_id']}), "

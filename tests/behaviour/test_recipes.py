@@ -423,3 +423,13 @@ def test_a_cached_file_is_not_handed_back_for_the_other_portable_mode(tmp_path, 
     assert len(err) == 1 and "does not say how it was made" in err[0] and "Traceback" not in err[0]
     replay = make.make_dataset("hopper-medium-replay-d4rl-v5", data, size=12, policy_root=root, portable=False)
     assert not make.made_as_path(replay).exists()
+    # a Minari copy keeps the mode in its metadata, and a cached copy of the other mode is refused too
+    from qdot.data import minari as minari_io
+
+    monkeypatch.delenv("MINARI_DATASETS_PATH", raising=False)
+    make.make_dataset("hopper-medium-d4rl-v5", data, size=12, policy_root=root, force=True)
+    copy = make.make_minari_dataset("hopper-medium-d4rl-v5", data, size=12, policy_root=root)
+    assert minari_io.read_metadata(copy)["qdot_portable"] is True
+    make.make_dataset("hopper-medium-d4rl-v5", data, size=12, policy_root=root, portable=False, force=True)
+    with pytest.raises(DataError, match=r"qdot_portable\), not --no-portable; pass --force"):
+        make.make_minari_dataset("hopper-medium-d4rl-v5", data, size=12, policy_root=root, portable=False)
