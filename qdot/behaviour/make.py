@@ -222,9 +222,15 @@ def check_made_as(path: Path, portable: bool) -> None:
     if made is None and not portable:
         raise DataError(f"{path}: exists and {note.name} does not say how it was made (expected "
                         f"{{\"portable\": false}} for --no-portable); pass --force to remake it with --no-portable")
-    if made is not None and made != portable:
+    refuse_other_mode(path, made, portable, note.name)
+
+
+def refuse_other_mode(path: Path, made, portable: bool, where: str) -> None:
+    """The one error for a cached file (or Minari copy) made with ``made`` when ``portable`` was asked
+    (nothing when they agree or ``made`` is None); ``where`` names the record that says so."""
+    if made is not None and bool(made) != portable:
         was, asked = ("--no-portable", "--portable") if not made else ("--portable", "--no-portable")
-        raise DataError(f"{path}: was made with {was} ({note.name}), not {asked}; pass --force to remake "
+        raise DataError(f"{path}: was made with {was} ({where}), not {asked}; pass --force to remake "
                         f"it with {asked}, or ask for {was}")
 
 
@@ -407,10 +413,7 @@ def make_minari_dataset(dataset_id: str, data_dir=None, seed: int = 0, size: Opt
     if path.exists():
         if not force:
             made = minari_io.read_metadata(path).get("qdot_portable") if sensitive else None
-            if made is not None and bool(made) != portable:
-                was, asked = ("--no-portable", "--portable") if not made else ("--portable", "--no-portable")
-                raise DataError(f"{path}: was made with {was} (its metadata's qdot_portable), not {asked}; pass "
-                                f"--force to remake it with {asked}, or ask for {was}")
+            refuse_other_mode(path, made, portable, "its metadata's qdot_portable")
             return path
         shutil.rmtree(path)
     extra = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in attrs.items()
