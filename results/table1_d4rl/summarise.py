@@ -398,6 +398,40 @@ def reference_comparison(ref_root: Path, t: dict) -> dict:
     return out
 
 
+def peer_progress(ref_root: Path, runs_root: Path) -> list[dict]:
+    """The peer's pairs still in progress (a peer file or qdot's run of the same algorithm, dataset and
+    seed not yet at 100k; a pair with both finished is :func:`reference_comparison`'s): how far each side
+    is, both scores at the latest step both have evaluated, and qdot's minus the peer's averaged over
+    every step both have evaluated. Both scores from ``return`` on D4RL's scale, as the finished table's.
+    One seed per pair, so a lead while the runs go on, not a test."""
+    out = []
+    for f in sorted(ref_root.glob("*-*/*-s*.jsonl")) if ref_root.exists() else []:
+        rows = [json.loads(x) for x in f.read_text().splitlines() if x.strip()]
+        if not rows:
+            continue
+        head, evals = rows[0], rows[1:]
+        algo, peer = f.parent.name.split("-", 1)
+        ds, seed = f.stem.rsplit("-s", 1)
+        run = runs_root / algo / ds / "default" / f"s{seed}"
+        ev = run / "evaluations.jsonl"
+        ours = [json.loads(x) for x in ev.read_text().splitlines() if x.strip()] if ev.exists() else []
+        peer_done = bool(evals) and evals[-1].get("step") == head.get("steps") == STEPS
+        if peer_done and (run / "final.json").exists():
+            continue  # finished on both sides: the table of finished pairs
+        env = head.get("env_id") or ds.split("-", 1)[0]
+        mine = {e["step"]: d4rl_score(env, e["return"]) for e in ours}
+        theirs = {e["step"]: d4rl_score(env, e["return"]) for e in evals}
+        common = sorted(set(mine) & set(theirs))
+        row = {"algo": algo, "peer": peer, "dataset": ds, "seed": int(seed),
+               "qdot_step": max(mine, default=0), "peer_step": max(theirs, default=0), "common": len(common)}
+        if common:
+            k = common[-1]
+            row |= {"at": k, "qdot": mine[k], "peer_score": theirs[k],
+                    "mean_diff": float(np.mean([mine[j] - theirs[j] for j in common]))}
+        out.append(row)
+    return out
+
+
 def permutation_p(x, y) -> dict:
     """Two-sided two-sample permutation test of "equal means": every split of the pooled values into
     groups of len(x) and len(y); p = the share of splits whose |mean difference| reaches the observed
@@ -657,6 +691,7 @@ def summary(root: Path = HERE, transport: bool = True, rliable: bool = True,
             "trends": trends(runs), "shared_critic": shared_critic(runs, r1m), "schedule_pairs": schedule_pairs(runs, r1m),
             "core_hours": core_hours(runs, r1m, alpha), "data_files": data_files([runs, r1m, alpha]),
             "reference": ref, "reference_over_seeds": peer_over_seeds(ref, t),
+            "peer_progress": peer_progress(root / "reference", runs),
             "old_table": old_comparison(t, old_root)}, t
 
 
@@ -931,6 +966,17 @@ def render_sections(s: dict) -> str:
                     "qdot's last three, mean ± t(0.975, n − 1) · sd · √(1 + 1/n) over qdot's n seeds (3 seeds: "
                     "± 4.97 sd); a peer outside it disagrees beyond seed noise (a single peer "
                     "seed, so a lead, not a test).", ""]
+    if s.get("peer_progress"):
+        out += ["#### pairs in progress (one seed each: a lead, not a test)", "",
+                "| algorithm | dataset | seed | qdot: step | peer: step | latest common step | qdot there | "
+                "peer there | qdot − peer, mean over the common steps |", "|---|---|---|---|---|---|---|---|---|"]
+        for v in s["peer_progress"]:
+            there = (f"{v['at']:,} | {v['qdot']:.1f} | {v['peer_score']:.1f} | {v['mean_diff']:+.1f} ({v['common']} steps)"
+                     if v["common"] else "– | – | – | –")
+            out.append(f"| {ALGO_NAMES.get(v['algo'], v['algo'])} ({v['peer']}) | {v['dataset']} | {v['seed']} | "
+                       f"{v['qdot_step']:,} | {v['peer_step']:,} | {there} |")
+        out += ["", "Both sides' scores from their returns on D4RL's reference scale; a pair leaves this table "
+                    "for the finished pairs' when both runs reach 100k.", ""]
     if s.get("reference_over_seeds"):
         out += ["#### over seeds: qdot's mean minus the peer's", "",
                 "| algorithm | dataset | seeds (qdot, peer) | qdot − peer, last three [95% CI], p | "

@@ -921,3 +921,42 @@ def test_run_sh_is_read_whole_before_it_runs(tmp_path):
     out = subprocess.run(["bash", str(sh)], env=env, capture_output=True, text=True)
     assert sh.read_text().startswith("echo CORRUPTED")  # the file did change under it
     assert out.returncode == 0 and out.stdout == "sweep ran\n" and "CORRUPTED" not in out.stdout + out.stderr
+
+
+@pytest.mark.fast
+def test_peer_progress_pairs_unfinished_runs_at_their_common_steps(S, tmp_path):
+    """A pair still in progress (qdot's CQL at 15k with no final.json, d3rlpy's at 10k): both scores at
+    the latest step both evaluated, from the returns on D4RL's scale, and the mean of qdot's minus the
+    peer's over the common steps, by hand; a pair finished on both sides is left to the finished table,
+    and a peer file with only its header pairs with nothing."""
+    lo, hi = registry.D4RL_REF["hopper"]
+    d4 = lambda r: 100 * (r - lo) / (hi - lo)  # noqa: E731
+    run = tmp_path / "runs" / "cql" / HM / "default" / "s0"
+    run.mkdir(parents=True)
+    (run / "evaluations.jsonl").write_text("".join(json.dumps({"step": 5000 * (i + 1), "return": r}) + "\n"
+                                                   for i, r in enumerate([500.0, 900.0, 1300.0])))
+    ref = tmp_path / "reference" / "cql-d3rlpy"
+    ref.mkdir(parents=True)
+    head = {"algo": "cql", "dataset": HM + ".hdf5", "env_id": "Hopper-v5", "seed": 0, "steps": 100_000}
+    (ref / f"{HM}-s0.jsonl").write_text("\n".join(json.dumps(x) for x in [
+        head, {"step": 5000, "return": 700.0}, {"step": 10000, "return": 600.0}]) + "\n")
+    (ref / f"{HM}-s1.jsonl").write_text(json.dumps(head | {"seed": 1}) + "\n")  # just started
+    # a finished pair (both at 100k): not in progress
+    _run(tmp_path / "runs", "iql", HM, 0, [50.0])
+    (tmp_path / "reference" / "iql-d3rlpy").mkdir()
+    (tmp_path / "reference" / "iql-d3rlpy" / f"{HM}-s0.jsonl").write_text("\n".join(json.dumps(x) for x in [
+        head | {"algo": "iql"}, {"step": 100_000, "return": 1000.0}]) + "\n")
+    out = S.peer_progress(tmp_path / "reference", tmp_path / "runs")
+    assert [(v["algo"], v["seed"]) for v in out] == [("cql", 0), ("cql", 1)]
+    v, w = out
+    assert (v["qdot_step"], v["peer_step"], v["common"], v["at"]) == (15000, 10000, 2, 10000)
+    assert v["qdot"] == pytest.approx(d4(900.0)) and v["peer_score"] == pytest.approx(d4(600.0))
+    # (500 - 700) and (900 - 600) in returns: mean +50, i.e. 50 / (hi - lo) * 100 points
+    assert v["mean_diff"] == pytest.approx(100 * 50.0 / (hi - lo))
+    assert (w["qdot_step"], w["peer_step"], w["common"]) == (0, 0, 0) and "at" not in w
+    md = S.render_sections({**_empty_sections(S), "peer_progress": out})
+    assert (f"| CQL (d3rlpy) | {HM} | 0 | 15,000 | 10,000 | 10,000 | {d4(900.0):.1f} | {d4(600.0):.1f} | "
+            f"{100 * 50.0 / (hi - lo):+.1f} (2 steps) |") in md
+    assert f"| CQL (d3rlpy) | {HM} | 1 | 0 | 0 | – | – | – | – |" in md
+    s, _ = S.summary(tmp_path, transport=False, rliable=False, old_root=tmp_path / "old")
+    assert s["peer_progress"] == out
