@@ -257,7 +257,8 @@ def write_dataset(dataset_id: str, episodes, env_id: str, ref_min: float, ref_ma
                   root: Path, data_format: str = "hdf5", description: str = "", extra_metadata=None) -> Path:
     """Write ``episodes`` (minari ``EpisodeBuffer``s) as a native Minari dataset ``root/<dataset_id>``.
 
-    ``env_id`` may carry arguments (``"id {json}"``); they go into the stored EnvSpec."""
+    ``env_id`` may carry arguments (``"id {json}"``); they go into the stored EnvSpec, which is also
+    stored as the evaluation environment (``eval_env_spec``), as Minari's own D4RL ports do."""
     import os
 
     import gymnasium as gym
@@ -283,7 +284,7 @@ def write_dataset(dataset_id: str, episodes, env_id: str, ref_min: float, ref_ma
     os.environ["MINARI_DATASETS_PATH"] = str(root)
     try:
         ds = minari.create_dataset_from_buffers(
-            dataset_id, list(episodes), env=spec, observation_space=raw_env.observation_space,
+            dataset_id, list(episodes), env=spec, eval_env=spec, observation_space=raw_env.observation_space,
             action_space=raw_env.action_space, algorithm_name=(extra_metadata or {}).get("algorithm_name"),
             author="qdot", author_email="-", code_permalink="qdot.behaviour.make.make_minari_dataset",
             ref_min_score=float(ref_min), ref_max_score=float(ref_max), description=description or None,

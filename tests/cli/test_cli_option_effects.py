@@ -195,6 +195,8 @@ def test_data_make_minari_arrow_into_the_data_folder(tmp_path, monkeypatch, caps
     assert capsys.readouterr().out.strip() == str(path)
     meta = json.loads((path / "data" / "metadata.json").read_text())
     assert meta["data_format"] == "arrow"
+    # the evaluation environment is stored as the collecting one (Minari's D4RL ports do the same)
+    assert meta["eval_env_spec"] == meta["env_spec"] and json.loads(meta["env_spec"])["id"] == "Hopper-v5"
     storage = MinariStorage.read(path / "data")
     actions = np.concatenate([ep["actions"] for ep in storage.get_episodes(range(storage.total_episodes))])
     with h5py.File(data / "generated" / "hopper-random-v5-n300.hdf5", "r") as f:
