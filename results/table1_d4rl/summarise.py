@@ -363,6 +363,18 @@ def d4rl_score(env_id: str, ret: float) -> float:
     return 100.0 * (ret - lo) / (hi - lo)
 
 
+def peer_files(ref_root: Path):
+    """Each peer file ``<algo>-<peer>/<dataset>-s<seed>.jsonl`` under ``ref_root`` with a header line:
+    (header, evaluation lines, algo, peer, dataset, seed, its environment id)."""
+    for f in sorted(ref_root.glob("*-*/*-s*.jsonl")) if ref_root.exists() else []:
+        rows = [json.loads(x) for x in f.read_text().splitlines() if x.strip()]
+        if not rows:
+            continue
+        algo, peer = f.parent.name.split("-", 1)
+        ds, seed = f.stem.rsplit("-s", 1)
+        yield rows[0], rows[1:], algo, peer, ds, int(seed), rows[0].get("env_id") or ds.split("-", 1)[0]
+
+
 def reference_comparison(ref_root: Path, t: dict) -> dict:
     """The peer's finished 100k runs (``<algo>-<peer>/<dataset>-s<seed>.jsonl``: a header line, then one
     line per evaluation with ``step``, ``return``, ``normalized``) beside qdot's run of the same
@@ -371,22 +383,17 @@ def reference_comparison(ref_root: Path, t: dict) -> dict:
     own reference returns (qdot's, for a generated file), a newer one's the header's ``ref_scale``.
     Its own numbers are kept as ``peer_normalized``, with that scale."""
     out = {}
-    for f in sorted(ref_root.glob("*-*/*-s*.jsonl")) if ref_root.exists() else []:
-        rows = [json.loads(x) for x in f.read_text().splitlines() if x.strip()]
-        if len(rows) < 2 or rows[-1].get("step") != rows[0].get("steps") or rows[0].get("steps") != STEPS:
+    for head, evals, algo, peer, ds, seed, env in peer_files(ref_root):
+        if not evals or evals[-1].get("step") != head.get("steps") or head.get("steps") != STEPS:
             continue  # just started or unfinished
-        head, evals = rows[0], rows[1:]
-        algo, peer = f.parent.name.split("-", 1)
-        ds, seed = f.stem.rsplit("-s", 1)
-        env = head.get("env_id") or ds.split("-", 1)[0]
         sc = [d4rl_score(env, e["return"]) for e in evals]
         cell = t["cells"].get((ds, algo))
         same = None
-        if cell is not None and int(seed) in t["seeds"][(ds, algo)]:
-            i = t["seeds"][(ds, algo)].index(int(seed))
+        if cell is not None and seed in t["seeds"][(ds, algo)]:
+            i = t["seeds"][(ds, algo)].index(seed)
             same = {m: cell[m][i] for m, _ in METRICS}
         out[f"{algo}|{peer}|{ds}|s{seed}"] = {
-            "algo": algo, "peer": peer, "dataset": ds, "seed": int(seed),
+            "algo": algo, "peer": peer, "dataset": ds, "seed": seed,
             "peer_versions": {k: head[k] for k in ("d3rlpy", "torch", "gymnasium") if k in head},
             "peer_score": {"final": sc[-1], "last3": float(np.mean(sc[-3:]))},
             "peer_normalized": {"final": evals[-1].get("normalized"),
@@ -405,24 +412,17 @@ def peer_progress(ref_root: Path, runs_root: Path) -> list[dict]:
     every step both have evaluated. Both scores from ``return`` on D4RL's scale, as the finished table's.
     One seed per pair, so a lead while the runs go on, not a test."""
     out = []
-    for f in sorted(ref_root.glob("*-*/*-s*.jsonl")) if ref_root.exists() else []:
-        rows = [json.loads(x) for x in f.read_text().splitlines() if x.strip()]
-        if not rows:
-            continue
-        head, evals = rows[0], rows[1:]
-        algo, peer = f.parent.name.split("-", 1)
-        ds, seed = f.stem.rsplit("-s", 1)
+    for head, evals, algo, peer, ds, seed, env in peer_files(ref_root):
         run = runs_root / algo / ds / "default" / f"s{seed}"
         ev = run / "evaluations.jsonl"
         ours = [json.loads(x) for x in ev.read_text().splitlines() if x.strip()] if ev.exists() else []
         peer_done = bool(evals) and evals[-1].get("step") == head.get("steps") == STEPS
         if peer_done and (run / "final.json").exists():
             continue  # finished on both sides: the table of finished pairs
-        env = head.get("env_id") or ds.split("-", 1)[0]
         mine = {e["step"]: d4rl_score(env, e["return"]) for e in ours}
         theirs = {e["step"]: d4rl_score(env, e["return"]) for e in evals}
         common = sorted(set(mine) & set(theirs))
-        row = {"algo": algo, "peer": peer, "dataset": ds, "seed": int(seed),
+        row = {"algo": algo, "peer": peer, "dataset": ds, "seed": seed,
                "qdot_step": max(mine, default=0), "peer_step": max(theirs, default=0), "common": len(common)}
         if common:
             k = common[-1]
