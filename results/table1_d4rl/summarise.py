@@ -23,7 +23,7 @@ implementation's scores, ``benchmarks/peers/d3rlpy_scores.py``). What it writes:
 * whether each cell was still learning when the 100k budget ended (:func:`trends`: the last three
   evaluations minus the three at the middle, per seed, with a bootstrap CI over seeds);
 * tier 4 (1M steps, against the paper's +10.4 of Q-DOT over IQL on hopper-medium), the alpha
-  ablation, the transport of low-return trajectories, core-hours per column, the runs' commits and
+  ablation (per alpha, and each alpha minus the paper's 20 paired by seed), the transport of low-return trajectories, core-hours per column, the runs' commits and
   the peer's scores beside ours (re-normalised on D4RL's scale from the peer's returns).
 
 It refuses (one line, exit 2) runs scored on different scales (``qdot.experiments.table``'s check,
@@ -335,6 +335,28 @@ def alpha_summary(alpha_root: Path) -> dict:
     for r in base().finished(alpha_root):
         groups[float(r.config["agent"]["alpha"])].append(base().scores(r))
     return {f"{a:g}": {m: base().spread([x[m] for x in v]) for m, _ in METRICS} for a, v in sorted(groups.items())}
+
+
+#: Q-DOT's locomotion alpha in the paper (its appendix: (alpha, beta) = (20, 3)); qdot's preset, and the
+#: ablation's reference point.
+PAPER_ALPHA = 20.0
+
+
+def alpha_paired(alpha_root: Path, ref: float = PAPER_ALPHA) -> dict:
+    """Per alpha other than the paper's: alpha − ``ref`` paired by seed (the seeds both have finished),
+    per metric the mean difference with its CI, p-value and verdict, and the differences."""
+    by = defaultdict(dict)
+    for r in base().finished(alpha_root):
+        by[float(r.config["agent"]["alpha"])][int(r.config["run"]["seed"])] = base().scores(r)
+    out = {}
+    for a in sorted(by):
+        if a == ref or not (seeds := sorted(set(by[a]) & set(by.get(ref, {})))):
+            continue
+        out[f"{a:g}"] = {"seeds": seeds}
+        for m, _ in METRICS:
+            x = [by[a][s][m] - by[ref][s][m] for s in seeds]
+            out[f"{a:g}"][m] = _paired([x], f"alpha {a:g}", f"alpha {ref:g}") | {"diffs": x}
+    return out
 
 
 def rewards_comparison(t: dict, t_raw: dict) -> dict:
@@ -686,6 +708,7 @@ def summary(root: Path = HERE, transport: bool = True, rliable: bool = True,
             "qdot_minus_iql": qdot_minus_iql(t),
             "rliable": rliable_summary(runs) if rliable else None,
             "tier4": tier4(t, t1m), "alpha": alpha_summary(alpha),
+            "alpha_vs_paper": alpha_paired(alpha),
             "td3bc_rewards": rewards_comparison(t, base().collect(rewards)),
             "transport": [base().transport_stats(d) for d in transport_runs(runs)] if transport else [],
             "trends": trends(runs), "shared_critic": shared_critic(runs, r1m), "schedule_pairs": schedule_pairs(runs, r1m),
@@ -858,6 +881,13 @@ def render_sections(s: dict) -> str:
                 "| alpha | seeds | final | last three |", "|---|---|---|---|"]
         out += [f"| {a} | {v['final']['seeds']} | {v['final']['mean']:.1f} ± {v['final']['stderr']:.1f} | "
                 f"{v['last3']['mean']:.1f} ± {v['last3']['stderr']:.1f} |" for a, v in s["alpha"].items()]
+        out.append("")
+    if s.get("alpha_vs_paper"):
+        out += [f"Each alpha minus the paper's alpha = {PAPER_ALPHA:g} (qdot's preset), paired by seed:", "",
+                "| alpha | seeds | final: alpha − 20 [95% CI] | p | final | last three [95% CI] | p | last three |",
+                "|---|---|---|---|---|---|---|---|"]
+        out += [f"| {a} | {','.join(map(str, v['seeds']))} | " + _paired_cells(v) + " |"
+                for a, v in s["alpha_vs_paper"].items()]
         out.append("")
     rw = s.get("td3bc_rewards") or {}
     if rw.get("per_dataset"):

@@ -295,6 +295,33 @@ def test_tier4_alpha_peers_and_empty_columns(S, tmp_path):
 
 
 @pytest.mark.fast
+def test_alpha_minus_the_papers_alpha_paired_by_seed(S, tmp_path):
+    """Each alpha minus the paper's 20, over the seeds both finished: a seed only one side has is left
+    out, an alpha with no common seed gets no row, and 3 pairs are not separable (exact p 0.25)."""
+    root = tmp_path / "alpha"
+    for seed, (ref, five) in enumerate([(50.0, 60.0), (40.0, 55.0), (60.0, 62.0)]):
+        _run(root, "qdot", HM, seed, [ref], alpha=20)
+        _run(root, "qdot", HM, seed, [0.0, five, five], alpha=5)
+    _run(root, "qdot", HM, 0, [10.0], alpha=1)
+    _run(root, "qdot", HM, 3, [99.0], alpha=1)  # no alpha-20 seed 3: unpaired
+    _run(root, "qdot", HM, 5, [99.0], alpha=100)  # no common seed at all
+    v = S.alpha_paired(root)
+    assert list(v) == ["1", "5"]
+    assert v["1"]["seeds"] == [0] and v["1"]["final"]["diffs"] == [-40.0]
+    assert v["5"]["seeds"] == [0, 1, 2] and v["5"]["final"]["diffs"] == [10.0, 15.0, 2.0]
+    assert v["5"]["final"]["diff"] == pytest.approx(9.0)
+    # last three: (0 + 60 + 60) / 3 - 50 = -10, 110/3 - 40, 124/3 - 60
+    assert v["5"]["last3"]["diffs"] == pytest.approx([-10.0, 110 / 3 - 40, 124 / 3 - 60])
+    lo, hi = v["5"]["final"]["ci"]
+    assert 2.0 <= lo < 9.0 < hi <= 15.0
+    assert v["5"]["final"]["sign_flip"]["p"] == 0.25 and v["5"]["final"]["verdict"] == "not separable"
+    assert S.alpha_paired(tmp_path / "empty") == {}
+    md = S.render_sections(S.summary(tmp_path, transport=False, rliable=False)[0])
+    assert "| 5 | 0,1,2 | +9.0 [+2.0, +15.0] | 0.25 (exact, 3 pairs) | not separable |" in md
+    assert "| 1 | 0 | -40.0 – | 1 (exact, 1 pairs) | not separable |" in md  # one pair: no CI
+
+
+@pytest.mark.fast
 def test_td3bc_rewards_raw_minus_scaled_by_hand(S, tmp_path):
     """rewards/ (TD3+BC on raw rewards) minus runs/ (the table's TD3+BC), paired by dataset and seed:
     a seed only one side has is left out; per dataset the mean difference, in total their sum."""
