@@ -23,7 +23,8 @@ implementation's scores, ``benchmarks/peers/d3rlpy_scores.py``). What it writes:
 * whether each cell was still learning when the 100k budget ended (:func:`trends`: the last three
   evaluations minus the three at the middle, per seed, with a bootstrap CI over seeds);
 * tier 4 (1M steps, against the paper's +10.4 of Q-DOT over IQL on hopper-medium), the alpha
-  ablation (per alpha, and each alpha minus the paper's 20 paired by seed), the transport of low-return trajectories, core-hours per column, the runs' commits and
+  ablation (per alpha, each alpha minus the paper's 20 paired by seed, and the alpha-20 runs against
+  the table's Q-DOT cell they repeat), the transport of low-return trajectories, core-hours per column, the runs' commits and
   the peer's scores beside ours (re-normalised on D4RL's scale from the peer's returns).
 
 It refuses (one line, exit 2) runs scored on different scales (``qdot.experiments.table``'s check,
@@ -356,6 +357,27 @@ def alpha_paired(alpha_root: Path, ref: float = PAPER_ALPHA) -> dict:
         for m, _ in METRICS:
             x = [by[a][s][m] - by[ref][s][m] for s in seeds]
             out[f"{a:g}"][m] = _paired([x], f"alpha {a:g}", f"alpha {ref:g}") | {"diffs": x}
+    return out
+
+
+def alpha_rerun(runs_root: Path, alpha_root: Path, ref: float = PAPER_ALPHA) -> dict:
+    """The ablation's alpha = ``ref`` runs minus the table's Q-DOT on hopper-medium (runs/), paired by
+    seed. With the preset's alpha the two are one configuration run twice (``same_agent_config``: the
+    agent settings equal), so the difference is what a rerun on another code commit and CPU moves the
+    score: the yardstick for the ablation's differences. Empty until a seed has both."""
+    table = {r.seed: r for r in base().finished(runs_root) if r.algo == "qdot" and r.dataset == HOPPER_MEDIUM}
+    again = {r.seed: r for r in base().finished(alpha_root) if float(r.config["agent"]["alpha"]) == ref}
+    if not (seeds := sorted(set(table) & set(again))):
+        return {}
+    side = lambda rs: {"commits": sorted({rs[s].final.get("commit", "?")[:7] for s in seeds}),  # noqa: E731
+                       "cpu_classes": sorted({rs[s].final.get("machine", {}).get("cpu_class", "not recorded")
+                                              for s in seeds})}
+    out = {"seeds": seeds, "same_agent_config": all(table[s].config["agent"] == again[s].config["agent"]
+                                                    for s in seeds),
+           "table": side(table), "rerun": side(again)}
+    for m, _ in METRICS:
+        x = [base().scores(again[s])[m] - base().scores(table[s])[m] for s in seeds]
+        out[m] = _paired([x], "rerun", "table") | {"diffs": x}
     return out
 
 
@@ -708,7 +730,7 @@ def summary(root: Path = HERE, transport: bool = True, rliable: bool = True,
             "qdot_minus_iql": qdot_minus_iql(t),
             "rliable": rliable_summary(runs) if rliable else None,
             "tier4": tier4(t, t1m), "alpha": alpha_summary(alpha),
-            "alpha_vs_paper": alpha_paired(alpha),
+            "alpha_vs_paper": alpha_paired(alpha), "alpha_rerun": alpha_rerun(runs, alpha),
             "td3bc_rewards": rewards_comparison(t, base().collect(rewards)),
             "transport": [base().transport_stats(d) for d in transport_runs(runs)] if transport else [],
             "trends": trends(runs), "shared_critic": shared_critic(runs, r1m), "schedule_pairs": schedule_pairs(runs, r1m),
@@ -889,6 +911,16 @@ def render_sections(s: dict) -> str:
         out += [f"| {a} | {','.join(map(str, v['seeds']))} | " + _paired_cells(v) + " |"
                 for a, v in s["alpha_vs_paper"].items()]
         out.append("")
+    if rr := s.get("alpha_rerun"):
+        same = "the same agent settings" if rr["same_agent_config"] else "**different agent settings**"
+        out += [f"The ablation's alpha = {PAPER_ALPHA:g} runs against the table's Q-DOT on {HOPPER_MEDIUM} ({same}; "
+                f"the table's at {', '.join(rr['table']['commits'])} on {', '.join(rr['table']['cpu_classes'])}, "
+                f"the ablation's at {', '.join(rr['rerun']['commits'])} on {', '.join(rr['rerun']['cpu_classes'])}), "
+                "paired by seed: what rerunning one configuration moves the score, the yardstick of the "
+                "differences above.", "",
+                "| | seeds | final: rerun − table [95% CI] | p | final | last three [95% CI] | p | last three |",
+                "|---|---|---|---|---|---|---|---|",
+                f"| alpha {PAPER_ALPHA:g} | {','.join(map(str, rr['seeds']))} | " + _paired_cells(rr) + " |", ""]
     rw = s.get("td3bc_rewards") or {}
     if rw.get("per_dataset"):
         out += ["### TD3+BC's rewards: raw (its code's, rewards/) minus IQL's scaled (the table's column)", "",

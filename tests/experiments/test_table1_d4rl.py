@@ -316,9 +316,23 @@ def test_alpha_minus_the_papers_alpha_paired_by_seed(S, tmp_path):
     assert 2.0 <= lo < 9.0 < hi <= 15.0
     assert v["5"]["final"]["sign_flip"]["p"] == 0.25 and v["5"]["final"]["verdict"] == "not separable"
     assert S.alpha_paired(tmp_path / "empty") == {}
+    # alpha 20 (the preset) reruns the table's Q-DOT on hopper-medium: paired by seed, seed 2 unpaired
+    assert S.alpha_rerun(tmp_path / "runs", root) == {}
+    for seed, sc in ((0, 70.0), (1, 30.0)):
+        d = _run(tmp_path / "runs", "qdot", HM, seed, [sc])
+        c = json.loads((d / "config.json").read_text())
+        (d / "config.json").write_text(json.dumps(c | {"agent": {"alpha": 20.0}}))
+    rr = S.alpha_rerun(tmp_path / "runs", root)
+    assert rr["seeds"] == [0, 1] and rr["same_agent_config"] is True
+    assert rr["final"]["diffs"] == [50.0 - 70.0, 40.0 - 30.0] and rr["final"]["diff"] == pytest.approx(-5.0)
+    assert rr["rerun"] == {"commits": ["d4d4d4"], "cpu_classes": ["not recorded"]}
     md = S.render_sections(S.summary(tmp_path, transport=False, rliable=False)[0])
     assert "| 5 | 0,1,2 | +9.0 [+2.0, +15.0] | 0.25 (exact, 3 pairs) | not separable |" in md
     assert "| 1 | 0 | -40.0 – | 1 (exact, 1 pairs) | not separable |" in md  # one pair: no CI
+    assert "(the same agent settings;" in md and "| alpha 20 | 0,1 | -5.0 [-20.0, +10.0] | 1 (exact, 2 pairs) | not separable |" in md
+    c = json.loads((d / "config.json").read_text())
+    (d / "config.json").write_text(json.dumps(c | {"agent": {"alpha": 5.0}}))
+    assert S.alpha_rerun(tmp_path / "runs", root)["same_agent_config"] is False
 
 
 @pytest.mark.fast
