@@ -343,12 +343,18 @@ def alpha_summary(alpha_root: Path) -> dict:
 PAPER_ALPHA = 20.0
 
 
+def _alpha_runs(alpha_root: Path) -> dict:
+    """{alpha: {seed: run}} of the ablation's finished runs."""
+    by = defaultdict(dict)
+    for r in base().finished(alpha_root):
+        by[float(r.config["agent"]["alpha"])][r.seed] = r
+    return by
+
+
 def alpha_paired(alpha_root: Path, ref: float = PAPER_ALPHA) -> dict:
     """Per alpha other than the paper's: alpha − ``ref`` paired by seed (the seeds both have finished),
     per metric the mean difference with its CI, p-value and verdict, and the differences."""
-    by = defaultdict(dict)
-    for r in base().finished(alpha_root):
-        by[float(r.config["agent"]["alpha"])][int(r.config["run"]["seed"])] = base().scores(r)
+    by = {a: {s: base().scores(r) for s, r in v.items()} for a, v in _alpha_runs(alpha_root).items()}
     out = {}
     for a in sorted(by):
         if a == ref or not (seeds := sorted(set(by[a]) & set(by.get(ref, {})))):
@@ -366,7 +372,7 @@ def alpha_rerun(runs_root: Path, alpha_root: Path, ref: float = PAPER_ALPHA) -> 
     agent settings equal), so the difference is what a rerun on another code commit and CPU moves the
     score: the yardstick for the ablation's differences. Empty until a seed has both."""
     table = {r.seed: r for r in base().finished(runs_root) if r.algo == "qdot" and r.dataset == HOPPER_MEDIUM}
-    again = {r.seed: r for r in base().finished(alpha_root) if float(r.config["agent"]["alpha"]) == ref}
+    again = _alpha_runs(alpha_root).get(ref, {})
     if not (seeds := sorted(set(table) & set(again))):
         return {}
     side = lambda rs: {"commits": sorted({rs[s].final.get("commit", "?")[:7] for s in seeds}),  # noqa: E731
@@ -375,8 +381,9 @@ def alpha_rerun(runs_root: Path, alpha_root: Path, ref: float = PAPER_ALPHA) -> 
     out = {"seeds": seeds, "same_agent_config": all(table[s].config["agent"] == again[s].config["agent"]
                                                     for s in seeds),
            "table": side(table), "rerun": side(again)}
+    sc = {s: (base().scores(again[s]), base().scores(table[s])) for s in seeds}
     for m, _ in METRICS:
-        x = [base().scores(again[s])[m] - base().scores(table[s])[m] for s in seeds]
+        x = [sc[s][0][m] - sc[s][1][m] for s in seeds]
         out[m] = _paired([x], "rerun", "table") | {"diffs": x}
     return out
 
